@@ -1,0 +1,325 @@
+"""ODrive CANSimple, firmware 0.6.x: pure functions from values to CAN frames and back.
+
+No I/O here. The 11-bit arbitration id is ``node_id << 5 | cmd_id``; every multi-byte field is
+little-endian. The driver (:mod:`drivers.odrive.driver`) and the simulated nodes
+(:mod:`sim_backend.odrive_node`) both use exactly these functions, so the simulation speaks the
+bytes a real ODrive speaks.
+
+Units: positions in rev, velocities in rev/s, torque in N m, voltage in V, current in A.
+"""
+from __future__ import annotations
+
+import enum
+import math
+import struct
+from dataclasses import dataclass
+
+import can
+
+MAX_NODE_ID = 0x3F  # 6 bits
+
+
+class Cmd(enum.IntEnum):
+    """CANSimple command ids used by a velocity-controlled wheel."""
+
+    HEARTBEAT = 0x01
+    ESTOP = 0x02
+    GET_ERROR = 0x03
+    SET_AXIS_STATE = 0x07
+    GET_ENCODER_ESTIMATES = 0x09
+    SET_CONTROLLER_MODE = 0x0B
+    SET_INPUT_VEL = 0x0D
+    REBOOT = 0x16
+    GET_BUS_VOLTAGE_CURRENT = 0x17
+    CLEAR_ERRORS = 0x18
+
+
+class AxisState(enum.IntEnum):
+    UNDEFINED = 0
+    IDLE = 1
+    STARTUP_SEQUENCE = 2
+    FULL_CALIBRATION_SEQUENCE = 3
+    MOTOR_CALIBRATION = 4
+    ENCODER_INDEX_SEARCH = 6
+    ENCODER_OFFSET_CALIBRATION = 7
+    CLOSED_LOOP_CONTROL = 8
+    LOCKIN_SPIN = 9
+    ENCODER_DIR_FIND = 10
+    HOMING = 11
+    ENCODER_HALL_POLARITY_CALIBRATION = 12
+    ENCODER_HALL_PHASE_CALIBRATION = 13
+
+
+class ControlMode(enum.IntEnum):
+    VOLTAGE = 0
+    TORQUE = 1
+    VELOCITY = 2
+    POSITION = 3
+
+
+class InputMode(enum.IntEnum):
+    INACTIVE = 0
+    PASSTHROUGH = 1
+    VEL_RAMP = 2
+
+
+class ProcedureResult(enum.IntEnum):
+    SUCCESS = 0
+    BUSY = 1
+    CANCELLED = 2
+    DISARMED = 3
+    NO_RESPONSE = 4
+
+
+# ODrive 0.6 ODriveError bits (active_errors / disarm_reason / axis_error).
+ERROR_BITS: dict[int, str] = {
+    0x1: "INITIALIZING",
+    0x2: "SYSTEM_LEVEL",
+    0x4: "TIMING_ERROR",
+    0x8: "MISSING_ESTIMATE",
+    0x10: "BAD_CONFIG",
+    0x20: "DRV_FAULT",
+    0x40: "MISSING_INPUT",
+    0x100: "DC_BUS_OVER_VOLTAGE",
+    0x200: "DC_BUS_UNDER_VOLTAGE",
+    0x400: "DC_BUS_OVER_CURRENT",
+    0x800: "DC_BUS_OVER_REGEN_CURRENT",
+    0x1000: "CURRENT_LIMIT_VIOLATION",
+    0x2000: "MOTOR_OVER_TEMP",
+    0x4000: "INVERTER_OVER_TEMP",
+    0x8000: "VELOCITY_LIMIT_VIOLATION",
+    0x10000: "POSITION_LIMIT_VIOLATION",
+    0x1000000: "WATCHDOG_TIMER_EXPIRED",
+    0x2000000: "ESTOP_REQUESTED",
+    0x4000000: "SPINOUT_DETECTED",
+    0x8000000: "BRAKE_RESISTOR_DISARMED",
+    0x10000000: "THERMISTOR_DISCONNECTED",
+    0x40000000: "CALIBRATION_ERROR",
+}
+
+
+def error_names(bits: int) -> list[str]:
+    """Names of the error bits set in ``bits`` (unknown bits as hex)."""
+    names = [name for bit, name in ERROR_BITS.items() if bits & bit]
+    rest = bits & ~sum(ERROR_BITS)
+    if rest:
+        names.append(f"0x{rest:x}")
+    return names
+
+
+class ProtocolError(ValueError):
+    """A frame that is not a valid CANSimple message. ``reason`` is a short counter key."""
+
+    def __init__(self, reason: str, detail: str):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+# --- arbitration ids ---------------------------------------------------------------------------
+
+def arbitration_id(node_id: int, cmd: int) -> int:
+    """The 11-bit id of command ``cmd`` to or from ``node_id``."""
+    if not 0 <= node_id <= MAX_NODE_ID:
+        raise ProtocolError("bad_node_id", f"node id {node_id} outside 0..{MAX_NODE_ID}")
+    if not 0 <= cmd <= 0x1F:
+        raise ProtocolError("bad_cmd_id", f"command id {cmd} outside 0..31")
+    return (node_id << 5) | cmd
+
+
+def split_id(arbitration_id: int) -> tuple[int, int]:
+    """(node_id, cmd_id) of an 11-bit CANSimple id."""
+    if not 0 <= arbitration_id <= 0x7FF:
+        raise ProtocolError("bad_arbitration_id", f"id 0x{arbitration_id:x} is not an 11-bit id")
+    return arbitration_id >> 5, arbitration_id & 0x1F
+
+
+def _msg(node_id: int, cmd: int, data: bytes = b"", rtr: bool = False) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id(node_id, cmd), data=data, is_extended_id=False,
+                       is_remote_frame=rtr, dlc=0 if not rtr else 8)
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ProtocolError("non_finite", f"{name} must be finite, got {value!r}")
+    return value
+
+
+# --- host -> node ------------------------------------------------------------------------------
+
+def encode_estop(node_id: int) -> can.Message:
+    return _msg(node_id, Cmd.ESTOP)
+
+
+def encode_set_axis_state(node_id: int, state: int) -> can.Message:
+    return _msg(node_id, Cmd.SET_AXIS_STATE, struct.pack("<I", int(state)))
+
+
+def encode_set_controller_mode(node_id: int, control_mode: int = ControlMode.VELOCITY,
+                               input_mode: int = InputMode.VEL_RAMP) -> can.Message:
+    return _msg(node_id, Cmd.SET_CONTROLLER_MODE, struct.pack("<II", int(control_mode), int(input_mode)))
+
+
+def encode_set_input_vel(node_id: int, vel_rev_s: float, torque_ff_nm: float = 0.0) -> can.Message:
+    """Velocity setpoint. Refuses NaN and infinities (:class:`ProtocolError`): a non-finite
+    setpoint must never reach a motor."""
+    return _msg(node_id, Cmd.SET_INPUT_VEL,
+                struct.pack("<ff", _finite("vel_rev_s", vel_rev_s), _finite("torque_ff_nm", torque_ff_nm)))
+
+
+def encode_clear_errors(node_id: int, identify: bool = False) -> can.Message:
+    return _msg(node_id, Cmd.CLEAR_ERRORS, struct.pack("<B", 1 if identify else 0))
+
+
+def encode_reboot(node_id: int, action: int = 0) -> can.Message:
+    """``action`` 0 reboot, 1 save configuration, 2 erase configuration."""
+    return _msg(node_id, Cmd.REBOOT, struct.pack("<B", int(action)))
+
+
+def encode_request(node_id: int, cmd: int) -> can.Message:
+    """A remote (RTR) frame asking the node for ``cmd`` (Get_Error, Get_Encoder_Estimates,
+    Get_Bus_Voltage_Current)."""
+    return _msg(node_id, cmd, rtr=True)
+
+
+# --- node -> host ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Heartbeat:
+    node_id: int
+    axis_error: int
+    axis_state: int
+    procedure_result: int
+    trajectory_done: bool
+
+
+@dataclass(frozen=True)
+class EncoderEstimates:
+    node_id: int
+    pos_rev: float
+    vel_rev_s: float
+
+
+@dataclass(frozen=True)
+class ErrorStatus:
+    node_id: int
+    active_errors: int
+    disarm_reason: int
+
+
+@dataclass(frozen=True)
+class BusVoltageCurrent:
+    node_id: int
+    voltage: float
+    current: float
+
+
+def encode_heartbeat(node_id: int, axis_error: int, axis_state: int, procedure_result: int = 0,
+                     trajectory_done: bool = False) -> can.Message:
+    return _msg(node_id, Cmd.HEARTBEAT,
+                struct.pack("<IBBB", axis_error & 0xFFFFFFFF, axis_state, procedure_result, 1 if trajectory_done else 0))
+
+
+def encode_encoder_estimates(node_id: int, pos_rev: float, vel_rev_s: float) -> can.Message:
+    return _msg(node_id, Cmd.GET_ENCODER_ESTIMATES, struct.pack("<ff", pos_rev, vel_rev_s))
+
+
+def encode_error_status(node_id: int, active_errors: int, disarm_reason: int) -> can.Message:
+    return _msg(node_id, Cmd.GET_ERROR, struct.pack("<II", active_errors & 0xFFFFFFFF, disarm_reason & 0xFFFFFFFF))
+
+
+def encode_bus_voltage_current(node_id: int, voltage: float, current: float) -> can.Message:
+    return _msg(node_id, Cmd.GET_BUS_VOLTAGE_CURRENT, struct.pack("<ff", voltage, current))
+
+
+# --- decoding ----------------------------------------------------------------------------------
+
+# Payload layout per command, as sent by the node (telemetry) or by the host (commands).
+_LAYOUT: dict[int, str] = {
+    Cmd.HEARTBEAT: "<IBBB",
+    Cmd.ESTOP: "",
+    Cmd.GET_ERROR: "<II",
+    Cmd.SET_AXIS_STATE: "<I",
+    Cmd.GET_ENCODER_ESTIMATES: "<ff",
+    Cmd.SET_CONTROLLER_MODE: "<II",
+    Cmd.SET_INPUT_VEL: "<ff",
+    Cmd.REBOOT: "<B",
+    Cmd.GET_BUS_VOLTAGE_CURRENT: "<ff",
+    Cmd.CLEAR_ERRORS: "<B",
+}
+
+
+def _check_frame(msg: can.Message) -> tuple[int, int]:
+    if msg.is_extended_id:
+        raise ProtocolError("extended_id", f"CANSimple uses 11-bit ids, got extended 0x{msg.arbitration_id:x}")
+    if msg.is_error_frame:
+        raise ProtocolError("error_frame", "bus error frame")
+    if getattr(msg, "is_fd", False):
+        raise ProtocolError("fd_frame", "CANSimple uses classic CAN frames")
+    return split_id(msg.arbitration_id)
+
+
+def _unpack(msg: can.Message, cmd: int) -> tuple:
+    fmt = _LAYOUT[cmd]
+    size = struct.calcsize(fmt) if fmt else 0
+    data = bytes(msg.data)
+    # Heartbeat may come as 7 or 8 bytes (0.6.x pads the trajectory-done byte to 8 on some builds).
+    if cmd == Cmd.HEARTBEAT and len(data) in (7, 8):
+        return struct.unpack_from(fmt, data)
+    if len(data) != size:
+        raise ProtocolError("bad_length", f"{Cmd(cmd).name} needs {size} data bytes, got {len(data)}")
+    return struct.unpack(fmt, data) if fmt else ()
+
+
+Telemetry = Heartbeat | EncoderEstimates | ErrorStatus | BusVoltageCurrent
+
+
+def decode_telemetry(msg: can.Message) -> Telemetry:
+    """Decode a node -> host frame. Raises :class:`ProtocolError` for anything else or any
+    malformed frame (wrong length, remote frame, unknown command, extended id)."""
+    node_id, cmd = _check_frame(msg)
+    if msg.is_remote_frame:
+        raise ProtocolError("remote_frame", f"request for cmd 0x{cmd:02x}, not telemetry")
+    if cmd == Cmd.HEARTBEAT:
+        err, state, result, done = _unpack(msg, cmd)
+        return Heartbeat(node_id, err, state, result, bool(done & 1))
+    if cmd == Cmd.GET_ENCODER_ESTIMATES:
+        pos, vel = _unpack(msg, cmd)
+        return EncoderEstimates(node_id, pos, vel)
+    if cmd == Cmd.GET_ERROR:
+        active, reason = _unpack(msg, cmd)
+        return ErrorStatus(node_id, active, reason)
+    if cmd == Cmd.GET_BUS_VOLTAGE_CURRENT:
+        v, a = _unpack(msg, cmd)
+        return BusVoltageCurrent(node_id, v, a)
+    raise ProtocolError("unknown_cmd", f"cmd 0x{cmd:02x} is not telemetry")
+
+
+@dataclass(frozen=True)
+class Command:
+    """A decoded host -> node command (what a node, real or simulated, acts on)."""
+
+    node_id: int
+    cmd: Cmd
+    args: tuple
+    request: bool = False  # an RTR frame asking for telemetry
+
+
+_HOST_COMMANDS = {Cmd.ESTOP, Cmd.SET_AXIS_STATE, Cmd.SET_CONTROLLER_MODE, Cmd.SET_INPUT_VEL,
+                  Cmd.REBOOT, Cmd.CLEAR_ERRORS}
+_REQUESTABLE = {Cmd.GET_ERROR, Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.HEARTBEAT}
+
+
+def decode_command(msg: can.Message) -> Command:
+    """Decode a host -> node frame (commands and RTR requests). Raises :class:`ProtocolError`."""
+    node_id, cmd = _check_frame(msg)
+    if msg.is_remote_frame:
+        if cmd not in _REQUESTABLE:
+            raise ProtocolError("unknown_cmd", f"cmd 0x{cmd:02x} cannot be requested")
+        return Command(node_id, Cmd(cmd), (), request=True)
+    if cmd not in _HOST_COMMANDS:
+        raise ProtocolError("unknown_cmd", f"cmd 0x{cmd:02x} is not a host command")
+    args = _unpack(msg, cmd)
+    if cmd == Cmd.SET_INPUT_VEL and not all(math.isfinite(a) for a in args):
+        raise ProtocolError("non_finite", f"Set_Input_Vel with non-finite value {args}")
+    return Command(node_id, Cmd(cmd), args)

@@ -1,0 +1,128 @@
+"""The pinhole camera model: pure functions from field geometry to image pixels and back.
+
+Frames:
+- field: see :mod:`robot.field` (m, +z up).
+- robot: origin on the floor under the robot's centre, +x forward, +y left, +z up (m).
+- camera (OpenCV convention): origin at the optical centre, +z along the optical axis, +x to the
+  right of the image, +y down the image (m).
+- image: pixel indices, (u, v) = (column, row), (0, 0) the *centre* of the top-left pixel, v grows
+  downward. A pixel (u, v) covers [u - 0.5, u + 0.5] x [v - 0.5, v + 0.5].
+
+The simulation renders with a projection matrix built from the same :class:`Intrinsics`, and the
+fast geometric measurement path projects object geometry through these functions, so the two agree
+to the pixel.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels (no distortion; a real camera is undistorted first)."""
+
+    width: int = 320
+    height: int = 240
+    fx: float = 277.128  # (320 / 2) / tan(30 deg): 60 deg horizontal field of view
+    fy: float = 277.128
+    cx: float = 159.5
+    cy: float = 119.5
+
+    @staticmethod
+    def from_hfov(width: int, height: int, hfov_deg: float) -> "Intrinsics":
+        """Square pixels, principal point at the image centre, the given horizontal FOV (deg)."""
+        f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        return Intrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The 3x3 camera matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, width: int, height: int) -> "Intrinsics":
+        """The same optics at another resolution."""
+        sx, sy = width / self.width, height / self.height
+        return Intrinsics(width, height, self.fx * sx, self.fy * sy,
+                          (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5)
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the camera sits on the robot (robot frame): forward offset and height in m,
+    pitch in rad (positive looks down)."""
+
+    forward: float = 0.0
+    height: float = 0.35
+    pitch: float = math.radians(20.0)
+
+
+def camera_rotation_from_robot(pitch: float) -> np.ndarray:
+    """3x3 rotation taking robot-frame vectors into the camera frame for a camera looking along
+    robot +x, pitched down by ``pitch`` rad."""
+    c, s = math.cos(pitch), math.sin(pitch)
+    x_cam = (0.0, -1.0, 0.0)  # image right = robot right
+    z_cam = (c, 0.0, -s)  # optical axis: forward and down
+    y_cam = (-s, 0.0, -c)  # image down = z x x
+    return np.array([x_cam, y_cam, z_cam])
+
+
+def camera_pose_in_field(x: float, y: float, heading: float, mount: CameraMount) -> tuple[np.ndarray, np.ndarray]:
+    """Optical centre (3,) in the field frame and the 3x3 rotation field -> camera, for a robot at
+    (x, y) m with ``heading`` rad."""
+    ch, sh = math.cos(heading), math.sin(heading)
+    centre = np.array([x + ch * mount.forward, y + sh * mount.forward, mount.height])
+    r_robot_from_field = np.array([[ch, sh, 0.0], [-sh, ch, 0.0], [0.0, 0.0, 1.0]])
+    return centre, camera_rotation_from_robot(mount.pitch) @ r_robot_from_field
+
+
+def field_to_camera(points: np.ndarray, centre: np.ndarray, r_cam_from_field: np.ndarray) -> np.ndarray:
+    """(N, 3) field points -> (N, 3) camera-frame points (m)."""
+    return (np.asarray(points, dtype=float) - centre) @ r_cam_from_field.T
+
+
+def project_camera_points(p_cam: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) camera-frame points -> ((N, 2) pixel (u, v), (N,) depth z in m).
+
+    Points at or behind the optical centre (z <= 1 mm) get NaN pixels."""
+    p_cam = np.asarray(p_cam, dtype=float)
+    z = p_cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intr.fx * p_cam[:, 0] / z + intr.cx
+        v = intr.fy * p_cam[:, 1] / z + intr.cy
+    bad = z <= 1e-3
+    u[bad] = np.nan
+    v[bad] = np.nan
+    return np.stack([u, v], axis=1), z
+
+
+def project_field_points(points: np.ndarray, robot_x: float, robot_y: float, robot_heading: float,
+                         mount: CameraMount, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Field points seen by a robot's camera: ((N, 2) pixels, (N,) depth in m)."""
+    centre, rot = camera_pose_in_field(robot_x, robot_y, robot_heading, mount)
+    return project_camera_points(field_to_camera(points, centre, rot), intr)
+
+
+def pixel_to_floor(u: float, v: float, mount: CameraMount, intr: Intrinsics) -> tuple[float, float] | None:
+    """The floor point (z = 0) seen at pixel (u, v), in the robot frame (x forward, y left, m).
+
+    None when the pixel looks at or above the horizon. Used by the floor-plane tracker and by the
+    coordinate-transformation baseline; the proposed inference method never needs it."""
+    ray_cam = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+    ray_robot = camera_rotation_from_robot(mount.pitch).T @ ray_cam
+    if ray_robot[2] >= -1e-9:
+        return None
+    t = mount.height / -ray_robot[2]
+    return (mount.forward + t * ray_robot[0], t * ray_robot[1])
+
+
+def floor_row(distance: float, mount: CameraMount, intr: Intrinsics) -> float:
+    """Image row v (px) of a floor point straight ahead at ``distance`` m from the robot's centre.
+
+    The paper's "position y on the image" of an object on the floor is this row at the object's
+    near contact point; it falls monotonically with distance."""
+    d = distance - mount.forward
+    below = math.atan2(mount.height, d) - mount.pitch
+    return intr.cy + intr.fy * math.tan(below)

@@ -1,0 +1,66 @@
+"""The ``intentbot`` command.
+
+Sub-commands live in :mod:`robot.commands`, one module each, listed in :data:`COMMAND_MODULES`.
+A module that is not there yet (or fails to import) is reported, not fatal to the others.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+#: Modules under robot.commands, in the order ``intentbot --help`` lists them.
+COMMAND_MODULES = ("demo", "base", "sim", "monitor", "calibrate", "learn", "bench", "run", "replay")
+
+log = logging.getLogger("intentbot")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="intentbot",
+        description="Infer what another robot intends from the state values of the observer's own learned behaviours.")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("--log-level", default=None, help="stdlib logging level (overrides -v)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"robot.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"robot.commands.{name}":
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def setup_logging(verbose: int, level: str | None) -> None:
+    if level is None:
+        level = ["WARNING", "INFO", "DEBUG"][min(verbose, 2)]
+    logging.basicConfig(level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(args.verbose, args.log_level)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # typed errors from our layers get one clear line, not a traceback
+        from robot.config import ConfigError
+
+        if isinstance(exc, (ConfigError,)) or type(exc).__module__.split(".")[0] in {"robot", "drivers", "perception", "inference", "sim_backend"}:
+            if args.verbose >= 2:
+                raise
+            print(f"intentbot: error: {exc}", file=sys.stderr)
+            return 1
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())
