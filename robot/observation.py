@@ -54,3 +54,53 @@ class DetectionFrame:
 
     def of(self, name: str) -> list[Detection]:
         return [d for d in self.detections if d.name == name]
+
+
+class TrackStatus(str, enum.Enum):
+    """Life cycle of an object track."""
+
+    TENTATIVE = "tentative"  # seen, not yet confirmed by enough hits
+    CONFIRMED = "confirmed"  # updated by a detection this frame or recently
+    COASTING = "coasting"  # no detection lately: predicted only (occlusion, drop)
+    LOST = "lost"  # coasted too long; reported once, then deleted
+
+
+@dataclass(frozen=True)
+class Track:
+    """A Kalman-filtered object track in the image of one camera.
+
+    ``track_id``: stable across occlusions; ``name``: object class; ``u``, ``v``: filtered
+    centroid (px); ``bottom``: filtered lowest image row (px); ``width``, ``height``: bounding box
+    size (px); ``vu``, ``vv``: image velocity of the centroid (px/s); ``sigma_px``: 1-sigma position
+    uncertainty (px); ``age_s``: time since the track was born; ``since_seen_s``: time since its
+    last detection; ``visibility``: that of its last detection."""
+
+    track_id: int
+    name: str
+    status: TrackStatus
+    u: float
+    v: float
+    bottom: float
+    width: float
+    height: float
+    vu: float = 0.0
+    vv: float = 0.0
+    sigma_px: float = 0.0
+    age_s: float = 0.0
+    since_seen_s: float = 0.0
+    visibility: Visibility = Visibility.FULL
+
+
+@dataclass(frozen=True)
+class TrackFrame:
+    """All tracks of one camera after one frame. ``stamp`` s (the frame's capture time),
+    ``seq`` the frame counter."""
+
+    stamp: float
+    seq: int
+    width: int
+    height: int
+    tracks: tuple[Track, ...]
+
+    def of(self, name: str) -> list[Track]:
+        return [t for t in self.tracks if t.name == name]
