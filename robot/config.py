@@ -84,8 +84,8 @@ class MotorsSection:
 
 @dataclass(frozen=True)
 class IntrinsicsSection:
-    width: int = _f(320, min=16, max=8192)
-    height: int = _f(240, min=16, max=8192)
+    width: int = _f(320, min=16, max=8192, doc="image width (px)")
+    height: int = _f(240, min=16, max=8192, doc="image height (px)")
     hfov_deg: float = _f(60.0, min=5.0, max=170.0, doc="used when fx is 0")
     fx: float = _f(0.0, min=0.0, doc="focal length (px); 0 = from hfov_deg")
     fy: float = _f(0.0, min=0.0, doc="focal length (px); 0 = fx")
@@ -104,7 +104,7 @@ class MountSection:
 class CameraSection:
     backend: str = _f("sim", choices=("sim", "opencv"), doc="camera implementation")
     device: str = _f("", doc="opencv: index ('0'), /dev/v4l/by-id/... path, video file or image folder")
-    fps: float = _f(30.0, min=1.0, max=500.0)
+    fps: float = _f(30.0, min=1.0, max=500.0, doc="frames per second asked of the camera")
     fourcc: str = _f("MJPG", doc="opencv capture FOURCC ('' leaves the driver's default)")
     max_age_s: float = _f(0.2, min=0.001, max=10.0, doc="older frames are stale: perception pauses")
     render: str = _f("rendered", choices=("rendered", "geometric"), doc="sim: rendered pixels or the geometric path")
@@ -114,7 +114,7 @@ class CameraSection:
 
 @dataclass(frozen=True)
 class ZenohSection:
-    mode: str = _f("peer", choices=("peer", "client", "router"))
+    mode: str = _f("peer", choices=("peer", "client", "router"), doc="zenoh session mode")
     listen: list[str] = _f(factory=lambda: ["tcp/127.0.0.1:7447"], doc="endpoints this process listens on")
     connect: list[str] = _f(factory=list, doc="endpoints this process connects to")
     config_file: str = _f("", doc="a zenoh JSON5 config merged first (access control, TLS); scouting stays off")
