@@ -1,0 +1,79 @@
+"""Reliability g of each behaviour module (paper section 2.4).
+
+For every module the observer keeps a reliability g in [0, 1] that rises by ``beta`` when the
+module's estimated state value V of the performer rose since the previous frame, stays when V is
+unchanged, and falls by ``beta`` when V fell::
+
+    g <- g + beta   if V_t - V_{t-1} > 0 and g < 1
+    g <- g          if V_t - V_{t-1} = 0
+    g <- g - beta   if V_t - V_{t-1} < 0 and g > 0
+
+and is kept within [0, 1] (the paper's "another condition").
+
+"Equal" means ``|V_t - V_{t-1}| <= eps`` (default 1e-9): V is looked up from a table of floats, and
+the same state can give values that differ in the last bits (a table re-computed, a float32
+artifact read into float64), which must count as "unchanged", not as a rise or a fall. A real
+change between two value states is many orders of magnitude above that.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping
+
+#: Differences of V at or below this are "unchanged" (see the module docstring).
+EQUAL_EPS = 1e-9
+
+
+def update_reliability(g: float, v_prev: float | None, v_now: float | None, beta: float = 0.1,
+                       eps: float = EQUAL_EPS) -> float:
+    """One step of section 2.4: the new reliability from ``g``, the previous and the current V.
+
+    A missing or non-finite V (nothing estimated this frame or the last) is "no evidence": g is
+    unchanged. The result is always within [0, 1]."""
+    g = min(1.0, max(0.0, g))
+    if v_prev is None or v_now is None or not (math.isfinite(v_prev) and math.isfinite(v_now)):
+        return g
+    dv = v_now - v_prev
+    if dv > eps and g < 1.0:
+        g += beta
+    elif dv < -eps and g > 0.0:
+        g -= beta
+    # Clip, and snap float residue (0.1 added ten times is 0.9999999999999999) onto the bounds.
+    g = min(1.0, max(0.0, g))
+    if abs(g - 1.0) < 1e-9:
+        g = 1.0
+    elif abs(g) < 1e-9:
+        g = 0.0
+    return g
+
+
+class ReliabilityTracker:
+    """The reliabilities of a set of modules for ONE observed robot.
+
+    ``update(values)`` takes this frame's V per module (a missing name or None = not estimated)
+    and returns the new g per module. g starts at ``initial`` (0: no module is believed before the
+    performer has shown anything)."""
+
+    def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0, eps: float = EQUAL_EPS):
+        if not 0.0 <= beta <= 1.0:
+            raise ValueError(f"beta must be within [0, 1], got {beta!r}")
+        self.names = tuple(names)
+        self.beta = float(beta)
+        self.eps = float(eps)
+        self._initial = min(1.0, max(0.0, float(initial)))
+        self.g: dict[str, float] = {n: self._initial for n in self.names}
+        self._v: dict[str, float | None] = {n: None for n in self.names}
+
+    def update(self, values: Mapping[str, float | None]) -> dict[str, float]:
+        for name in self.names:
+            v = values.get(name)
+            if v is not None and not math.isfinite(v):
+                v = None
+            self.g[name] = update_reliability(self.g[name], self._v[name], v, self.beta, self.eps)
+            if v is not None:
+                self._v[name] = v
+        return dict(self.g)
+
+    def reset(self) -> None:
+        self.g = {n: self._initial for n in self.names}
+        self._v = {n: None for n in self.names}

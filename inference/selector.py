@@ -1,0 +1,52 @@
+"""The selector of section 2.4: which modules explain the performer's behaviour, and which one is
+its intention.
+
+Candidates are the modules whose estimated V has been going up: reliability g at or above
+``level`` (default 0.1, i.e. more rises than falls so far). From the candidates ONE intention is
+named by this order, none of which uses ground truth:
+
+1. the larger g (the paper's reliability);
+2. on a tie of g (within 1e-6; several modules sit at g = 1 together, e.g. GoToBall rises during
+   every shot or pass, Fig. 18): the module that explains MORE state variables. A shot explains
+   the ball getting nearer AND the target getting nearer AND the two lining up; GoToBall explains
+   only the first. The more specific hypothesis that is equally well supported wins;
+3. then the larger recent normalised rise of V: (V now - V ``window`` frames ago) divided by the
+   module's value range (max - min of its V table), so modules with different reward scales
+   compare fairly;
+4. then the order of the module list (deterministic, documented; no preference hidden in it
+   beyond being the artifact's order).
+
+When no module is a candidate (nothing seen, nothing rose) the answer is ``None``: "unknown",
+never a default module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+G_TIE = 1e-6
+
+
+@dataclass(frozen=True)
+class Selection:
+    """``candidates``: module names in decreasing preference; ``intention``: the first, or None."""
+
+    candidates: tuple[str, ...]
+    intention: str | None
+
+
+def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
+                     recent_rise: Mapping[str, float] | None = None, order: Sequence[str] | None = None,
+                     level: float = 0.1) -> Selection:
+    """Candidates and the inferred intention from the reliabilities ``g`` (see module docstring).
+
+    ``n_variables``: state variables per module; ``recent_rise``: normalised recent V rise per
+    module (missing = 0); ``order``: the final tie-break (default: the order of ``g``)."""
+    order = list(order) if order is not None else list(g)
+    rank = {n: i for i, n in enumerate(order)}
+    rise = recent_rise or {}
+    cands = [n for n in g if g[n] >= level - G_TIE]
+    # Quantise g onto the tie tolerance so sorting treats near-equal g as equal.
+    key = lambda n: (-round(g[n] / G_TIE), -n_variables.get(n, 0), -rise.get(n, 0.0), rank.get(n, len(rank)))
+    cands.sort(key=key)
+    return Selection(tuple(cands), cands[0] if cands else None)

@@ -1,0 +1,88 @@
+"""Reliability g (paper section 2.4) and the selector's tie-breaks."""
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from inference.reliability import ReliabilityTracker, update_reliability
+from inference.selector import select_intention
+
+values = st.lists(st.floats(min_value=-1e3, max_value=1e3, allow_nan=False), min_size=1, max_size=60)
+
+
+@pytest.mark.timeout(30)
+@settings(max_examples=200, deadline=None)
+@given(values, st.floats(min_value=0.0, max_value=1.0), st.floats(min_value=0.0, max_value=1.0))
+def test_g_stays_within_bounds(vs, g0, beta):
+    g, prev = g0, None
+    for v in vs:
+        g = update_reliability(g, prev, v, beta)
+        prev = v
+        assert 0.0 <= g <= 1.0
+
+
+@pytest.mark.timeout(30)
+@settings(max_examples=100, deadline=None)
+@given(st.integers(min_value=11, max_value=40), st.floats(min_value=0.0, max_value=1.0))
+def test_rising_v_drives_g_to_one_and_falling_to_zero(n, g0):
+    g = g0
+    for i in range(1, n):
+        g = update_reliability(g, float(i - 1), float(i), 0.1)
+    assert g == 1.0
+    for i in range(1, n):
+        g = update_reliability(g, float(-(i - 1)), float(-i), 0.1)
+    assert g == 0.0
+
+
+@pytest.mark.timeout(30)
+@settings(max_examples=100, deadline=None)
+@given(st.floats(min_value=-100, max_value=100, allow_nan=False), st.floats(min_value=0.0, max_value=1.0),
+       st.integers(min_value=1, max_value=30))
+def test_constant_v_leaves_g(v, g0, n):
+    g = g0
+    for _ in range(n):
+        g = update_reliability(g, v, v + 1e-12, 0.1)  # float residue is "equal"
+    assert g == pytest.approx(g0)
+
+
+def test_one_step_each_way_and_missing_v():
+    assert update_reliability(0.5, 1.0, 2.0) == pytest.approx(0.6)
+    assert update_reliability(0.5, 2.0, 1.0) == pytest.approx(0.4)
+    assert update_reliability(0.5, 2.0, 2.0) == pytest.approx(0.5)
+    assert update_reliability(0.5, None, 2.0) == pytest.approx(0.5)
+    assert update_reliability(0.5, 1.0, float("nan")) == pytest.approx(0.5)
+    assert update_reliability(1.0, 1.0, 2.0) == 1.0
+    assert update_reliability(0.0, 2.0, 1.0) == 0.0
+
+
+def test_tracker_per_module_and_missing_values_keep_the_last_v():
+    tr = ReliabilityTracker(["A", "B"], beta=0.1)
+    tr.update({"A": 1.0, "B": 5.0})
+    tr.update({"A": 2.0, "B": 4.0})
+    assert tr.g == {"A": pytest.approx(0.1), "B": 0.0}
+    tr.update({"A": None})  # nothing estimated: unchanged
+    g = tr.update({"A": 3.0, "B": 6.0})  # compared with the last known V (2.0, 4.0)
+    assert g["A"] == pytest.approx(0.2) and g["B"] == pytest.approx(0.1)
+    with pytest.raises(ValueError):
+        ReliabilityTracker(["A"], beta=1.5)
+
+
+def test_selector_unknown_when_nothing_rose():
+    sel = select_intention({"GoToBall": 0.0, "ShootBlue": 0.0}, {"GoToBall": 1, "ShootBlue": 3})
+    assert sel.intention is None and sel.candidates == ()
+
+
+def test_selector_tie_at_one_prefers_the_module_explaining_more_variables():
+    g = {"GoToBall": 1.0, "ShootBlue": 1.0, "GoToBlue": 0.3}
+    nv = {"GoToBall": 1, "ShootBlue": 3, "GoToBlue": 1}
+    sel = select_intention(g, nv, order=["GoToBall", "GoToBlue", "ShootBlue"])
+    assert sel.intention == "ShootBlue"
+    assert sel.candidates == ("ShootBlue", "GoToBall", "GoToBlue")
+
+
+def test_selector_larger_g_beats_more_variables_and_rise_breaks_equal_variables():
+    nv = {"GoToBall": 1, "ShootBlue": 3, "ShootYellow": 3}
+    assert select_intention({"GoToBall": 0.9, "ShootBlue": 0.7, "ShootYellow": 0.0}, nv).intention == "GoToBall"
+    g = {"GoToBall": 0.5, "ShootBlue": 0.8, "ShootYellow": 0.8}
+    assert select_intention(g, nv, {"ShootBlue": 0.1, "ShootYellow": 0.3}).intention == "ShootYellow"
+    assert select_intention(g, nv, {"ShootBlue": 0.3, "ShootYellow": 0.1}).intention == "ShootBlue"
+    # Full tie: the given order decides, deterministically.
+    assert select_intention(g, nv, order=["ShootYellow", "ShootBlue", "GoToBall"]).intention == "ShootYellow"
