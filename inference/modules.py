@@ -1,0 +1,354 @@
+"""The behaviour modules of the paper's Table 1: their state variables, quantised from a
+:class:`~inference.view.SelfView`, as data read from ``inference/modules.toml``.
+
+Two state spaces per module, on purpose:
+
+- The **value state** (``ModuleSpec.variables``) is exactly Table 1's variables: each object's
+  lowest image row y (6 bins, section 3.1) and, for the shoot/pass modules, the angle theta
+  between ball and target on the image (5 bins), with extra values for "out of sight" and for
+  theta when one of the two is out of sight (Fig. 13). Every one of these an observer can estimate
+  about another robot from outside: y from the estimated distance through the observer's own
+  camera model, theta from the angle between the objects around the performer, and "out of sight"
+  from whether the object lies in the performer's estimated field of view. Inference evaluates the
+  performer's state with :func:`value_state` only; the value table lives on this space.
+- The **policy state** (``ModuleSpec.policy``) adds what acting needs and the table lacks: the
+  ball's (or goal's) bearing on the image, the side a lost object was last seen on
+  (:attr:`ObjectView.side`), and a coarse target distance. y and theta alone do not say whether to
+  turn left or right to bring the ball to the centre; an outside observer cannot estimate these
+  fine bearings (they hinge on the performer's exact heading), so they stay out of the value state.
+
+A value state is the mixed-radix number of the variables' values, first variable most
+significant; ``n_states`` is the product of the variables' value counts (some combinations, e.g.
+theta defined while the ball is out of sight, are unreachable and simply never visited).
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from inference.view import SelfView
+
+MODULE_NAMES = ("GoToBall", "GoToYellow", "GoToBlue", "ShootYellow", "ShootBlue",
+                "PassToTeammate1", "PassToTeammate2")
+
+DEFAULT_SPEC_PATH = Path(__file__).resolve().parent / "modules.toml"
+
+VALUE_KINDS = ("y", "theta")
+POLICY_KINDS = ("y", "theta", "azimuth", "side")
+REWARD_EVENTS = ("ball_reached", "at_goal", "ball_in_goal", "ball_at_teammate")
+
+
+class ModuleSpecError(ValueError):
+    """``modules.toml`` (or a spec dict) is not a valid module definition. Names the key."""
+
+
+@dataclass(frozen=True)
+class StateVariable:
+    """One quantised state variable.
+
+    ``kind``: "y" (lowest image row of ``objects[0]``, px), "theta" (azimuth of ``objects[1]``
+    minus azimuth of ``objects[0]``, rad), and for policy states only "azimuth" (bearing of
+    ``objects[0]``, rad, + left) and "side" (in view or the side it was lost on). ``edges``:
+    ascending bin edges in the variable's unit (empty for "side")."""
+
+    kind: str
+    objects: tuple[str, ...]
+    edges: tuple[float, ...] = ()
+
+    @property
+    def n_bins(self) -> int:
+        return len(self.edges) + 1
+
+    @property
+    def n_values(self) -> int:
+        """Bins plus the extra values: one "out of sight"/"undefined" for y and theta; out-left,
+        out-right and out-unknown for azimuth; side has in-view plus those three."""
+        if self.kind in ("y", "theta"):
+            return self.n_bins + 1
+        if self.kind == "azimuth":
+            return self.n_bins + 3
+        return 4  # side
+
+    @property
+    def out_value(self) -> int:
+        """The value index meaning "out of sight" (y) or "undefined" (theta)."""
+        return self.n_bins
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "objects": list(self.objects), "edges": list(self.edges)}
+
+
+@dataclass(frozen=True)
+class ModuleSpec:
+    """One behaviour module: its value-state variables (Table 1), policy-state variables, reward
+    (``{"event": ..., "target": ..., "value": ...}``), discount per decision, and how much
+    experience (decisions) and episode length (decisions) learning uses."""
+
+    name: str
+    variables: tuple[StateVariable, ...]
+    reward: dict
+    discount: float
+    policy: tuple[StateVariable, ...] = ()
+    experience: int = 10000
+    max_steps: int = 100
+
+    @property
+    def n_states(self) -> int:
+        """Number of value states."""
+        return _radix_size(self.variables)
+
+    @property
+    def n_policy_states(self) -> int:
+        return _radix_size(self.policy)
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        """Every object the module's variables look at, in first-use order."""
+        seen: list[str] = []
+        for v in self.variables + self.policy:
+            for o in v.objects:
+                if o not in seen:
+                    seen.append(o)
+        return tuple(seen)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "variables": [v.to_dict() for v in self.variables],
+                "policy": [v.to_dict() for v in self.policy], "reward": dict(self.reward),
+                "discount": self.discount, "experience": self.experience, "max_steps": self.max_steps}
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "module") -> "ModuleSpec":
+        return _spec_from_table(d, {}, where)
+
+
+@dataclass(frozen=True)
+class ActionSet:
+    """The omni base's discrete actions: robot-frame twists (vx m/s, vy m/s, wz rad/s), each held
+    for ``decision_period_s``."""
+
+    names: tuple[str, ...]
+    twists: tuple[tuple[float, float, float], ...]
+    decision_period_s: float
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def to_dict(self) -> dict:
+        return {"names": list(self.names), "twists": [list(t) for t in self.twists],
+                "decision_period_s": self.decision_period_s}
+
+
+def _radix_size(variables) -> int:
+    n = 1
+    for v in variables:
+        n *= v.n_values
+    return n
+
+
+# --- quantisation: pure functions of a SelfView -----------------------------------------------
+
+def quantise(value: float, edges: tuple[float, ...]) -> int:
+    """Bin index of ``value`` among ascending ``edges`` (0 .. len(edges)); an edge belongs to the
+    upper bin."""
+    return bisect.bisect_right(edges, value)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def variable_value(var: StateVariable, view: SelfView) -> int:
+    """The value index of one variable in ``view`` (0 .. ``var.n_values`` - 1)."""
+    first = view.get(var.objects[0])
+    if var.kind == "y":
+        if not first.in_view or first.y is None or not math.isfinite(first.y):
+            return var.out_value
+        return quantise(float(first.y), var.edges)
+    if var.kind == "theta":
+        second = view.get(var.objects[1])
+        if not (first.in_view and second.in_view) or first.azimuth is None or second.azimuth is None:
+            return var.out_value
+        theta = _wrap(float(second.azimuth) - float(first.azimuth))
+        if not math.isfinite(theta):
+            return var.out_value
+        return quantise(theta, var.edges)
+    if var.kind == "azimuth":
+        if first.in_view and first.azimuth is not None and math.isfinite(first.azimuth):
+            return quantise(float(first.azimuth), var.edges)
+        return var.n_bins + _side_code(first.side)
+    if var.kind == "side":
+        return 0 if first.in_view else 1 + _side_code(first.side)
+    raise ModuleSpecError(f"unknown variable kind {var.kind!r}")
+
+
+def _side_code(side: int) -> int:
+    """0 lost on the left, 1 lost on the right, 2 unknown."""
+    return 0 if side > 0 else 1 if side < 0 else 2
+
+
+def _encode(variables, values) -> int:
+    s = 0
+    for var, x in zip(variables, values):
+        s = s * var.n_values + x
+    return s
+
+
+def decode(variables, state: int) -> tuple[int, ...]:
+    """Inverse of the mixed-radix encoding: the value index of each variable."""
+    out = []
+    for var in reversed(variables):
+        out.append(state % var.n_values)
+        state //= var.n_values
+    return tuple(reversed(out))
+
+
+def encode(variables, values) -> int:
+    """Mixed-radix state number of per-variable value indices (first variable most significant)."""
+    for var, x in zip(variables, values):
+        if not 0 <= x < var.n_values:
+            raise ValueError(f"value {x} out of range for {var.kind} {var.objects}")
+    return _encode(variables, values)
+
+
+def value_state(spec: ModuleSpec, view: SelfView) -> int:
+    """The module's value state (Table 1's variables only) in ``view``: 0 .. ``spec.n_states``-1.
+
+    The one function inference calls, with the robot's own view or the observer's estimate of
+    the performer's."""
+    return _encode(spec.variables, [variable_value(v, view) for v in spec.variables])
+
+
+def policy_state(spec: ModuleSpec, view: SelfView) -> int:
+    """The module's policy state (value variables plus bearings and lost-sides) in ``view``."""
+    return _encode(spec.policy, [variable_value(v, view) for v in spec.policy])
+
+
+def describe_value_state(spec: ModuleSpec, state: int) -> str:
+    """A human-readable label, e.g. ``ball:y3 yellow_goal:out theta:undef``."""
+    parts = []
+    for var, x in zip(spec.variables, decode(spec.variables, state)):
+        label = var.objects[0] if var.kind == "y" else "theta"
+        parts.append(f"{label}:{'out' if x == var.out_value and var.kind == 'y' else 'undef' if x == var.out_value else x}")
+    return " ".join(parts)
+
+
+# --- loading ----------------------------------------------------------------------------------
+
+def _variable(d: dict, bins: dict, where: str, kinds) -> StateVariable:
+    if not isinstance(d, dict):
+        raise ModuleSpecError(f"{where}: expected a table")
+    unknown = set(d) - {"kind", "objects", "edges"}
+    if unknown:
+        raise ModuleSpecError(f"{where}: unknown key {sorted(unknown)[0]!r}")
+    kind = d.get("kind")
+    if kind not in kinds:
+        raise ModuleSpecError(f"{where}.kind: expected one of {kinds}, got {kind!r}")
+    objects = d.get("objects")
+    need = 2 if kind == "theta" else 1
+    if not isinstance(objects, list) or len(objects) != need or not all(isinstance(o, str) for o in objects):
+        raise ModuleSpecError(f"{where}.objects: {kind} needs {need} object name(s), got {objects!r}")
+    edges = d.get("edges", [])
+    if isinstance(edges, str):
+        if edges not in bins:
+            raise ModuleSpecError(f"{where}.edges: no [bins] entry {edges!r}")
+        edges = bins[edges]
+    if kind == "side":
+        edges = []
+    elif not isinstance(edges, list) or not edges:
+        raise ModuleSpecError(f"{where}.edges: expected a non-empty list of numbers")
+    try:
+        e = tuple(float(x) for x in edges)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{where}.edges: expected numbers, got {edges!r}") from None
+    if any(not math.isfinite(x) for x in e) or any(b <= a for a, b in zip(e, e[1:])):
+        raise ModuleSpecError(f"{where}.edges: must be finite and strictly ascending, got {list(e)}")
+    return StateVariable(kind, tuple(objects), e)
+
+
+def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
+    if not isinstance(t, dict):
+        raise ModuleSpecError(f"{where}: expected a table")
+    name = t.get("name")
+    if not isinstance(name, str) or not name:
+        raise ModuleSpecError(f"{where}.name: expected a module name")
+    where = f"module {name}"
+    unknown = set(t) - {"name", "variables", "policy", "reward", "discount", "experience", "max_steps"}
+    if unknown:
+        raise ModuleSpecError(f"{where}: unknown key {sorted(unknown)[0]!r}")
+    variables = tuple(_variable(v, bins, f"{where}.variables[{i}]", VALUE_KINDS)
+                      for i, v in enumerate(t.get("variables") or []))
+    if not variables:
+        raise ModuleSpecError(f"{where}.variables: at least one variable")
+    policy = tuple(_variable(v, bins, f"{where}.policy[{i}]", POLICY_KINDS)
+                   for i, v in enumerate(t.get("policy") or []))
+    if not policy:
+        policy = variables
+    reward = t.get("reward")
+    if not isinstance(reward, dict) or reward.get("event") not in REWARD_EVENTS:
+        raise ModuleSpecError(f"{where}.reward.event: expected one of {REWARD_EVENTS}, got {reward!r}")
+    if reward["event"] != "ball_reached" and not isinstance(reward.get("target"), str):
+        raise ModuleSpecError(f"{where}.reward.target: {reward['event']} needs a target object")
+    reward = {"event": reward["event"], "target": reward.get("target", ""), "value": float(reward.get("value", 1.0))}
+    discount = t.get("discount")
+    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not 0.0 < discount < 1.0:
+        raise ModuleSpecError(f"{where}.discount: expected a number in (0, 1), got {discount!r}")
+    experience, max_steps = t.get("experience", 10000), t.get("max_steps", 100)
+    for key, val in (("experience", experience), ("max_steps", max_steps)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+            raise ModuleSpecError(f"{where}.{key}: expected a positive integer, got {val!r}")
+    return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps)
+
+
+def _parse(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ModuleSpecError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ModuleSpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_module_specs(path: str | Path | None = None) -> list[ModuleSpec]:
+    """Every module defined in ``path`` (default ``inference/modules.toml``), in file order.
+    Raises :class:`ModuleSpecError` naming the key for a bad definition."""
+    path = Path(path) if path is not None else DEFAULT_SPEC_PATH
+    doc = _parse(path)
+    bins = doc.get("bins", {})
+    modules = doc.get("module")
+    if not isinstance(modules, list) or not modules:
+        raise ModuleSpecError(f"{path}: no [[module]] tables")
+    specs = [_spec_from_table(m, bins, f"{path}: module[{i}]") for i, m in enumerate(modules)]
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ModuleSpecError(f"{path}: duplicate module names in {names}")
+    return specs
+
+
+def load_action_set(path: str | Path | None = None) -> ActionSet:
+    """The discrete action set from ``[actions]`` of ``modules.toml``."""
+    path = Path(path) if path is not None else DEFAULT_SPEC_PATH
+    a = _parse(path).get("actions")
+    if not isinstance(a, dict):
+        raise ModuleSpecError(f"{path}: no [actions] table")
+    names, twists, period = a.get("names"), a.get("twists"), a.get("decision_period_s")
+    if not isinstance(names, list) or not isinstance(twists, list) or len(names) != len(twists) or not names:
+        raise ModuleSpecError(f"{path}: actions.names and actions.twists must be lists of equal length")
+    try:
+        tw = tuple(tuple(float(c) for c in t) for t in twists)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.twists: expected [vx, vy, wz] numbers") from None
+    if any(len(t) != 3 or not all(math.isfinite(c) for c in t) for t in tw):
+        raise ModuleSpecError(f"{path}: actions.twists: expected finite [vx, vy, wz] triples")
+    if isinstance(period, bool) or not isinstance(period, (int, float)) or not 0.0 < period <= 5.0:
+        raise ModuleSpecError(f"{path}: actions.decision_period_s: expected seconds in (0, 5]")
+    return ActionSet(tuple(str(n) for n in names), tw, float(period))
+
+
+def spec_by_name(specs, name: str) -> ModuleSpec:
+    for s in specs:
+        if s.name == name:
+            return s
+    raise KeyError(f"no module {name!r} (have {', '.join(s.name for s in specs)})")
