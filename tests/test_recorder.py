@@ -1,0 +1,113 @@
+"""MCAP recording: round trip, thread safety, the mcap library reads it, and a SIGKILL loses at
+most the last second."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import NonSeekingReader, make_reader
+
+from mcap.exceptions import EndOfFile
+
+from robot.recorder import Recorder, RecorderError, has_footer, read_recording
+
+pytestmark = pytest.mark.timeout(30)
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_round_trip_with_the_mcap_reader_and_ours(tmp_path):
+    path = tmp_path / "r.mcap"
+    with Recorder(path) as rec:
+        for i in range(20):
+            rec.record("intentbot/observer/perception/tracks", "tracks", json.dumps({"seq": i}).encode(), 1_000 + i)
+            rec.record("intentbot/observer/health", "health", json.dumps({"n": i}).encode(), 1_000 + i)
+    assert has_footer(path)
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 40
+        topics = {c.topic for c in summary.channels.values()}
+        assert topics == {"intentbot/observer/perception/tracks", "intentbot/observer/health"}
+        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+        for s in summary.schemas.values():
+            assert isinstance(json.loads(s.data), dict)
+    msgs = list(read_recording(path))
+    tracks = [m for m in msgs if m.schema == "tracks"]
+    assert [m.obj["seq"] for m in tracks] == list(range(20))
+    key, schema, obj, t = tracks[3]
+    assert (key, schema, obj, t) == ("intentbot/observer/perception/tracks", "tracks", {"seq": 3}, 1003)
+
+
+def test_concurrent_writers_lose_nothing(tmp_path):
+    path = tmp_path / "c.mcap"
+    rec = Recorder(path, flush_period_s=0.01)
+
+    def writer(k):
+        for i in range(300):
+            rec.record(f"intentbot/r/k{k}", "health", json.dumps({"k": k, "i": i}).encode())
+
+    threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    rec.close()
+    rec.close()  # idempotent
+    rec.record("intentbot/r/late", "health", b"{}")  # after close: counted drop, no exception
+    assert rec.counts["dropped"] == 1
+    got = {}
+    for m in read_recording(path):
+        got.setdefault(m.key, []).append(m.obj["i"])
+    assert all(got[f"intentbot/r/k{k}"] == list(range(300)) for k in range(4))
+
+
+def test_unwritable_path_is_a_typed_error(tmp_path):
+    with pytest.raises(RecorderError):
+        Recorder(tmp_path / "no" / "such" / "dir.mcap")
+
+
+CHILD = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[2])
+from mcap.exceptions import EndOfFile
+
+from robot.recorder import Recorder
+rec = Recorder(sys.argv[1], flush_period_s=0.5)
+i = 0
+while True:
+    t = time.time_ns()
+    rec.record("intentbot/observer/perception/tracks", "tracks", json.dumps({"seq": i}).encode(), t)
+    if i == 0:
+        print("started", flush=True)
+    i += 1
+    time.sleep(0.01)
+"""
+
+
+def test_sigkill_loses_at_most_the_last_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), str(ROOT)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "started"
+    time.sleep(2.3)
+    killed_at = time.time_ns()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=5)
+    assert not has_footer(path)
+    msgs = list(read_recording(path))
+    seqs = [m.obj["seq"] for m in msgs]
+    assert seqs == list(range(len(seqs))), "messages are contiguous from the start"
+    lost_s = (killed_at - msgs[-1].log_time) / 1e9
+    assert 0 <= lost_s <= 1.0, f"lost the last {lost_s:.2f} s"
+    # The mcap library's own sequential reader gives the same messages before it reaches the torn
+    # tail (its seeking reader needs the footer, which a killed process never wrote).
+    n = 0
+    with open(path, "rb") as f, pytest.raises(EndOfFile):
+        for _schema, _channel, _message in NonSeekingReader(f).iter_messages(log_time_order=False):
+            n += 1
+    assert n == len(msgs)
