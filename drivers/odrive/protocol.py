@@ -138,6 +138,14 @@ def _msg(node_id: int, cmd: int, data: bytes = b"", rtr: bool = False) -> can.Me
                        is_remote_frame=rtr, dlc=0 if not rtr else 8)
 
 
+def _uint(name: str, value: int, bits: int) -> int:
+    """An unsigned field; out of range is a :class:`ProtocolError`, never a ``struct.error``."""
+    value = int(value)
+    if not 0 <= value < (1 << bits):
+        raise ProtocolError("out_of_range", f"{name} must fit in u{bits}, got {value}")
+    return value
+
+
 def _finite(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value):
@@ -152,12 +160,13 @@ def encode_estop(node_id: int) -> can.Message:
 
 
 def encode_set_axis_state(node_id: int, state: int) -> can.Message:
-    return _msg(node_id, Cmd.SET_AXIS_STATE, struct.pack("<I", int(state)))
+    return _msg(node_id, Cmd.SET_AXIS_STATE, struct.pack("<I", _uint("requested_state", state, 32)))
 
 
 def encode_set_controller_mode(node_id: int, control_mode: int = ControlMode.VELOCITY,
                                input_mode: int = InputMode.VEL_RAMP) -> can.Message:
-    return _msg(node_id, Cmd.SET_CONTROLLER_MODE, struct.pack("<II", int(control_mode), int(input_mode)))
+    return _msg(node_id, Cmd.SET_CONTROLLER_MODE, struct.pack("<II", _uint("control_mode", control_mode, 32),
+                                                                 _uint("input_mode", input_mode, 32)))
 
 
 def encode_set_input_vel(node_id: int, vel_rev_s: float, torque_ff_nm: float = 0.0) -> can.Message:
@@ -173,7 +182,7 @@ def encode_clear_errors(node_id: int, identify: bool = False) -> can.Message:
 
 def encode_reboot(node_id: int, action: int = 0) -> can.Message:
     """``action`` 0 reboot, 1 save configuration, 2 erase configuration."""
-    return _msg(node_id, Cmd.REBOOT, struct.pack("<B", int(action)))
+    return _msg(node_id, Cmd.REBOOT, struct.pack("<B", _uint("action", action, 8)))
 
 
 def encode_request(node_id: int, cmd: int) -> can.Message:
@@ -216,8 +225,11 @@ class BusVoltageCurrent:
 
 def encode_heartbeat(node_id: int, axis_error: int, axis_state: int, procedure_result: int = 0,
                      trajectory_done: bool = False) -> can.Message:
+    """What a node sends every heartbeat period. 0.6.x firmware sends DLC 8: the seven bytes of the
+    table and one reserved zero byte, so the simulation does too."""
     return _msg(node_id, Cmd.HEARTBEAT,
-                struct.pack("<IBBB", axis_error & 0xFFFFFFFF, axis_state, procedure_result, 1 if trajectory_done else 0))
+                struct.pack("<IBBBx", axis_error & 0xFFFFFFFF, axis_state & 0xFF, procedure_result & 0xFF,
+                            1 if trajectory_done else 0))
 
 
 def encode_encoder_estimates(node_id: int, pos_rev: float, vel_rev_s: float) -> can.Message:
