@@ -1,0 +1,196 @@
+"""The PROPOSED state estimation (paper section 3.1, Figs. 14 and 15): what does the performer see?
+
+From nothing but the observer's own image tracks (:class:`robot.observation.TrackFrame`) this
+estimates the :class:`inference.view.SelfView` the performer has, so the observer can evaluate the
+performer's state with its own value functions. No floor homography, no world model, no field
+positions:
+
+- **Rough distance performer -> object** (Fig. 14): the image offset between the performer's and
+  the object's floor contact points (column ``u``, lowest row ``bottom``), converted to metres with
+  a LOCAL scale taken from the performer's apparent size. The performer's body has a known
+  diameter D (the observer's own: both robots are built alike), so its track width w px gives
+  ``s = D / w`` metres per image column at the performer, and its distance from the observer
+  ``d = fx * D / w``. Rows are foreshortened against columns by ``k = (d^2 + h^2) / (h d)`` (h the
+  observer's own camera height): the first-order ratio of the floor's depth and lateral image
+  rates at the performer. This is one rough scale at one point, not a mapping of the floor, and it
+  distorts objects far from the performer (a far goal is under-estimated in distance), but it keeps
+  the order of distances: moving toward an object shrinks its estimated distance.
+- **Image row y in the performer's camera**: the estimated distance through the OBSERVER'S OWN
+  camera model (:func:`robot.camera_model.floor_row`): the observer assumes the performer sees
+  like itself. A row below the image means the object is at the performer's feet: clipped to the
+  last row and marked PARTIAL.
+- **Angle between objects around the performer** (Fig. 15): the directions performer -> object in
+  the same local frame; their difference is the module's theta, independent of any heading.
+- **In view or not**: needs a rough heading of the performer, taken as the direction of its recent
+  motion, measured RELATIVE TO THE STATIC LANDMARKS (the goals, and the teammates, who stand still)
+  so the observer's own turning (it keeps the performer in view) cancels out: the offsets
+  performer -> landmark do not change when only the observer rotates. Smoothed with a time
+  constant (``heading_tau_s``); held while the performer is (nearly) still; before it has moved at
+  all, the performer is assumed to face the ball (a documented prior: every behaviour of this
+  world starts by going for the ball), or away from the observer when no ball is seen. An object is
+  in view when its azimuth is within half the (observer's own) horizontal field of view; out of
+  view it keeps the side it is on, as in Fig. 13.
+
+Every quantity is rough; what matters is that it moves the right way when the performer approaches
+or turns to an object, which is what V's temporal difference needs.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from inference.view import ObjectView, SelfView
+from robot.camera_model import CameraMount, Intrinsics, floor_row
+from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec
+from robot.observation import Track, TrackFrame, TrackStatus, Visibility
+
+#: The objects whose view from the performer is estimated.
+SEEN_OBJECTS = (BALL, YELLOW_GOAL, BLUE_GOAL, TEAMMATE1, TEAMMATE2)
+#: Objects that stand still: their offsets from the performer give its motion.
+LANDMARKS = (YELLOW_GOAL, BLUE_GOAL, TEAMMATE1, TEAMMATE2)
+_USABLE = (TrackStatus.CONFIRMED, TrackStatus.COASTING)
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped into (-pi, pi] (rad)."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@dataclass(frozen=True)
+class LocalScale:
+    """The local image-to-metre scale at the performer: ``m_per_col`` (m/px across the image),
+    ``m_per_row`` (m/px along the floor away from the observer), ``distance`` (m, observer to
+    performer, from its apparent size)."""
+
+    m_per_col: float
+    m_per_row: float
+    distance: float
+
+
+def local_scale(performer_width_px: float, body_diameter: float, mount: CameraMount, intr: Intrinsics) -> LocalScale:
+    """The rough scale at the performer from its apparent width (px) and known diameter (m)."""
+    w = max(performer_width_px, 2.0)
+    d = max(intr.fx * body_diameter / w, 0.05)
+    s = body_diameter / w
+    h = max(mount.height, 1e-3)
+    k = (d * d + h * h) / (h * d)
+    return LocalScale(s, s * k, d)
+
+
+def offset_from_performer(perf: Track, obj: Track, scale: LocalScale, body_radius: float) -> tuple[float, float]:
+    """Rough floor offset performer centre -> object contact point in the LOCAL frame (m):
+    (lateral, +right in the observer's image; depth, + away from the observer).
+
+    The performer's lowest image row is its near contact point; its centre lies one body radius
+    further away."""
+    lateral = (obj.u - perf.u) * scale.m_per_col
+    depth = (perf.bottom - obj.bottom) * scale.m_per_row - body_radius
+    return lateral, depth
+
+
+def direction(lateral: float, depth: float) -> float:
+    """Direction of a local offset, rad counter-clockwise (+left) from 'away from the observer'."""
+    return math.atan2(-lateral, depth)
+
+
+def _best(tracks: list[Track]) -> Track | None:
+    usable = [t for t in tracks if t.status in _USABLE]
+    if not usable:
+        return None
+    # Most recently seen first, then the biggest: a coasting duplicate loses to a fresh track.
+    return min(usable, key=lambda t: (t.since_seen_s, -t.width * t.height))
+
+
+class PerformerViewEstimator:
+    """Estimates one performer's :class:`SelfView` frame by frame (it keeps the rough heading).
+
+    ``mount``, ``intr``: the OBSERVER's own camera (assumed to be the performer's too);
+    ``heading_tau_s``: smoothing of the motion direction (s); ``min_speed``: below this the
+    performer is "still" and its heading is held (m/s)."""
+
+    def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
+                 field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06):
+        self.mount = mount or CameraMount()
+        self.intr = intr or Intrinsics()
+        self.field = field or FieldSpec()
+        self.body_diameter = 2.0 * self.field.robot_radius
+        self.hfov = 2.0 * math.atan2(self.intr.width / 2.0, self.intr.fx)
+        self.heading_tau_s = heading_tau_s
+        self.min_speed = min_speed
+        self.heading: float | None = None
+        self._vel = (0.0, 0.0)
+        self._prev_offsets: dict[str, tuple[float, float]] = {}
+        self._prev_stamp: float | None = None
+        self._prev_side: dict[str, int] = {}
+
+    def reset(self) -> None:
+        self.heading = None
+        self._vel = (0.0, 0.0)
+        self._prev_offsets = {}
+        self._prev_stamp = None
+        self._prev_side = {}
+
+    def estimate(self, frame: TrackFrame, performer: Track) -> SelfView:
+        """The performer's estimated view at ``frame.stamp`` from the observer's tracks."""
+        scale = local_scale(performer.width, self.body_diameter, self.mount, self.intr)
+        r = self.field.robot_radius
+        offsets: dict[str, tuple[float, float]] = {}
+        for name in SEEN_OBJECTS:
+            t = _best(frame.of(name))
+            if t is not None:
+                offsets[name] = offset_from_performer(performer, t, scale, r)
+        self._update_heading(frame.stamp, offsets)
+        heading = self.heading
+        half = self.hfov / 2.0
+        objects: dict[str, ObjectView] = {}
+        for name, (lat, dep) in offsets.items():
+            dist = math.hypot(lat, dep)
+            az = wrap(direction(lat, dep) - heading)
+            if abs(az) > half:
+                side = 1 if az > 0 else -1
+                self._prev_side[name] = side
+                objects[name] = ObjectView(side=side)
+                continue
+            y = floor_row(max(dist, 1e-3), self.mount, self.intr)
+            vis = Visibility.FULL
+            if not math.isfinite(y) or y > self.intr.height - 1:
+                y, vis = float(self.intr.height - 1), Visibility.PARTIAL
+            self._prev_side[name] = 1 if az > 0 else -1
+            objects[name] = ObjectView(y=float(y), azimuth=az, visibility=vis, side=0)
+        for name, side in self._prev_side.items():
+            # An object the observer no longer sees: the performer's view of it is unknown; keep
+            # the side it was last on (out of view for the modules).
+            objects.setdefault(name, ObjectView(side=side))
+        return SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+
+    def _update_heading(self, stamp: float, offsets: dict[str, tuple[float, float]]) -> None:
+        prev, prev_stamp = self._prev_offsets, self._prev_stamp
+        self._prev_offsets, self._prev_stamp = offsets, stamp
+        if self.heading is None:
+            if BALL in offsets:
+                self.heading = direction(*offsets[BALL])
+            else:
+                self.heading = 0.0
+        if prev_stamp is None:
+            return
+        dt = stamp - prev_stamp
+        if not (0.0 < dt < 0.5):
+            return  # a gap or a repeated frame: no motion estimate from it
+        moves = []
+        for name in LANDMARKS:
+            if name in offsets and name in prev:
+                # The landmark stands still, so the performer moved by minus the offset's change.
+                moves.append((-(offsets[name][0] - prev[name][0]) / dt, -(offsets[name][1] - prev[name][1]) / dt))
+        if not moves:
+            return
+        vx = sum(m[0] for m in moves) / len(moves)
+        vz = sum(m[1] for m in moves) / len(moves)
+        a = min(1.0, dt / self.heading_tau_s)
+        self._vel = (self._vel[0] + a * (vx - self._vel[0]), self._vel[1] + a * (vz - self._vel[1]))
+        if math.hypot(*self._vel) >= self.min_speed:
+            self.heading = direction(*self._vel)
+
+
+def performer_tracks(frame: TrackFrame) -> list[Track]:
+    """The performer-coloured tracks usable for inference (confirmed or coasting)."""
+    return [t for t in frame.of(PERFORMER) if t.status in _USABLE]

@@ -1,0 +1,93 @@
+"""The proposed state estimation on tracks made by projecting real field geometry through the
+observer's camera model (the same pinhole the simulation renders with)."""
+import math
+
+import numpy as np
+import pytest
+
+from inference.estimation import PerformerViewEstimator, local_scale
+from robot.camera_model import CameraMount, Intrinsics, floor_row, project_field_points
+from robot.field import FieldSpec, Pose2D
+from robot.observation import Track, TrackFrame, TrackStatus
+
+F = FieldSpec()
+MOUNT, INTR = CameraMount(), Intrinsics()
+
+
+def _disc_points(x, y, r, z0, z1, n=24):
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    ring = np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1)
+    return np.concatenate([np.c_[ring, np.full(n, z0)], np.c_[ring, np.full(n, z1)]])
+
+
+def _track(tid, name, pts, obs: Pose2D):
+    px, z = project_field_points(pts, obs.x, obs.y, obs.heading, MOUNT, INTR)
+    ok = z > 0.05
+    u, v = px[ok, 0], px[ok, 1]
+    assert ok.any()
+    return Track(tid, name, TrackStatus.CONFIRMED, float(u.mean()), float(v.mean()), float(v.max()),
+                 float(u.max() - u.min()), float(v.max() - v.min()))
+
+
+def _frame(stamp, obs, performer, ball, goal=True):
+    tracks = [_track(1, "performer", _disc_points(performer.x, performer.y, F.robot_radius, 0.0, F.robot_height), obs),
+              _track(2, "ball", _disc_points(ball[0], ball[1], F.ball_radius, 0.0, 2 * F.ball_radius), obs)]
+    if goal:
+        gx = F.blue_goal_x
+        pts = np.array([[gx, yy, zz] for yy in (-0.6, 0.0, 0.6) for zz in (0.0, 0.4)])
+        tracks.append(_track(3, "blue_goal", pts, obs))
+    return TrackFrame(stamp, int(stamp * 30), INTR.width, INTR.height, tuple(tracks))
+
+
+def test_local_scale_recovers_the_distance_of_a_robot_from_its_width():
+    obs = Pose2D(2.0, 0.0, math.pi)
+    t = _track(1, "performer", _disc_points(0.0, 0.0, F.robot_radius, 0.0, F.robot_height), obs)
+    s = local_scale(t.width, 2 * F.robot_radius, MOUNT, INTR)
+    assert s.distance == pytest.approx(2.0, rel=0.15)
+    assert s.m_per_row > s.m_per_col  # rows are foreshortened
+
+
+@pytest.mark.timeout(20)
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_performer_approaching_the_ball_makes_its_estimated_ball_row_rise(side):
+    obs = Pose2D(0.5, 1.8 * side, -side * math.pi / 2)  # looking across the field
+    ball = (-1.0, 0.0)
+    est = PerformerViewEstimator(MOUNT, INTR, F)
+    ys, dists = [], []
+    for i in range(60):
+        t = i / 30.0
+        px = 0.6 - 0.6 * t  # drives toward the ball along -x at 0.6 m/s
+        fr = _frame(t, obs, Pose2D(px, 0.0, math.pi), ball)
+        view = est.estimate(fr, fr.of("performer")[0])
+        ov = view.get("ball")
+        assert ov.in_view
+        ys.append(ov.y)
+        dists.append(px - ball[0])
+    ys = np.array(ys)
+    assert np.all(np.diff(ys) >= -0.5)  # monotone up to rounding
+    assert ys[-1] - ys[0] > 40
+    # Topologically right: the estimate is near the performer's own true view of the ball.
+    true_first = floor_row(dists[0] - F.ball_radius, MOUNT, INTR)
+    assert abs(ys[0] - true_first) < 25
+
+
+@pytest.mark.timeout(20)
+def test_heading_from_motion_decides_what_is_in_view_and_theta_tracks_alignment():
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    est = PerformerViewEstimator(MOUNT, INTR, F)
+    ball = (-1.2, 0.0)
+    # The performer drives toward the blue goal (-x) behind the ball: ball and goal both ahead,
+    # nearly aligned (theta small); a later segment it drives away (+x): both behind it, out of view.
+    for i in range(30):
+        t = i / 30.0
+        fr = _frame(t, obs, Pose2D(-0.2 - 0.5 * t, 0.05, math.pi), ball)
+        view = est.estimate(fr, fr.of("performer")[0])
+    b, g = view.get("ball"), view.get("blue_goal")
+    assert b.in_view and g.in_view
+    assert abs(g.azimuth - b.azimuth) < 0.2
+    for i in range(30, 75):
+        t = i / 30.0
+        fr = _frame(t, obs, Pose2D(-0.7 + 0.6 * (t - 1.0), 0.05, 0.0), ball)
+        view = est.estimate(fr, fr.of("performer")[0])
+    assert not view.get("ball").in_view and not view.get("blue_goal").in_view
+    assert view.get("blue_goal").side != 0
