@@ -1,0 +1,224 @@
+"""HSV colour-blob detection of the field's objects.
+
+One BGR->HSV conversion per frame; then, so that the cost follows the coloured part of the image
+and not its size, a single "saturated anywhere" mask (the loosest S and V bounds over all classes)
+is pooled into coarse cells, the cells' connected components give disjoint regions of interest,
+and only inside those does each colour class get its ``cv2.inRange`` and
+``cv2.connectedComponentsWithStats``. Every pixel a class admits is also admitted by the loose
+mask, and a connected blob covers 8-connected coarse cells, so the regions never cut a blob: the
+result is exactly that of running every class over the whole image (tested).
+
+Image coordinates follow :mod:`robot.camera_model`: (u, v) = (column, row), (0, 0) the centre of
+the top-left pixel, v grows downward, all in px.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+from typing import Mapping
+
+import cv2
+import numpy as np
+
+from robot.config import ColorSection
+from robot.observation import Detection, DetectionFrame, Visibility
+
+log = logging.getLogger(__name__)
+
+#: Side of the coarse cells the loose mask is pooled into (px). 8 keeps the pooled image tiny
+#: (40x30 at 320x240) while regions stay tight around small objects.
+CELL_PX = 8
+
+
+class DetectionInputError(ValueError):
+    """The image is not a non-empty BGR uint8 array of shape (H, W, 3)."""
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One connected component of a class mask, in full-image pixels."""
+
+    left: int
+    top: int
+    width: int
+    height: int
+    area: int
+    u: float
+    v: float
+
+
+def hsv_ranges(color: ColorSection) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """The ``cv2.inRange`` (lower, upper) HSV bounds of a colour box; two ranges when the hue box
+    wraps through red (``h_min > h_max``): [h_min, 179] and [0, h_max]."""
+    lo_sv = (color.s_min, color.v_min)
+    hi_sv = (color.s_max, color.v_max)
+    if color.h_min <= color.h_max:
+        return [((color.h_min, *lo_sv), (color.h_max, *hi_sv))]
+    return [((color.h_min, *lo_sv), (179, *hi_sv)), ((0, *lo_sv), (color.h_max, *hi_sv))]
+
+
+def class_mask(hsv: np.ndarray, color: ColorSection) -> np.ndarray:
+    """uint8 mask (255 = admitted) of the pixels of ``hsv`` (OpenCV HSV, H 0..179) inside the box."""
+    ranges = hsv_ranges(color)
+    mask = cv2.inRange(hsv, np.array(ranges[0][0], np.uint8), np.array(ranges[0][1], np.uint8))
+    for lo, hi in ranges[1:]:
+        mask |= cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8))
+    return mask
+
+
+def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: int = 1) -> list[Blob]:
+    """8-connected components of a uint8 mask with at least ``min_area`` px, shifted by
+    ``offset`` = (column, row) of the mask's top-left pixel in the full image."""
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    ox, oy = offset
+    out = []
+    for i in range(1, n):
+        left, top, w, h, area = (int(x) for x in stats[i])
+        if area < min_area:
+            continue
+        out.append(Blob(left + ox, top + oy, w, h, area, float(centroids[i, 0]) + ox, float(centroids[i, 1]) + oy))
+    return out
+
+
+def visibility_of_bbox(left: int, top: int, width: int, height: int, image_w: int, image_h: int) -> Visibility:
+    """PARTIAL when the box touches the image border (the object may continue outside), else FULL."""
+    if left <= 0 or top <= 0 or left + width >= image_w or top + height >= image_h:
+        return Visibility.PARTIAL
+    return Visibility.FULL
+
+
+def detection_of_blob(name: str, blob: Blob, image_w: int, image_h: int) -> Detection:
+    """A :class:`Detection` from a blob; ``bottom`` is the index of the lowest row covered (px)."""
+    return Detection(name=name, u=blob.u, v=blob.v, bottom=float(blob.top + blob.height - 1),
+                     bbox=(blob.left, blob.top, blob.width, blob.height), area=float(blob.area),
+                     visibility=visibility_of_bbox(blob.left, blob.top, blob.width, blob.height, image_w, image_h))
+
+
+def loose_bounds(colors: Mapping[str, ColorSection]) -> tuple[np.ndarray, np.ndarray]:
+    """HSV bounds admitting every pixel any class admits (hue ignored)."""
+    lo = (0, min(c.s_min for c in colors.values()), min(c.v_min for c in colors.values()))
+    hi = (179, max(c.s_max for c in colors.values()), max(c.v_max for c in colors.values()))
+    return np.array(lo, np.uint8), np.array(hi, np.uint8)
+
+
+def regions_of_interest(loose: np.ndarray, cell: int = CELL_PX) -> list[tuple[int, int, int, int]]:
+    """Disjoint (x, y, w, h) px boxes that together hold every connected blob of ``loose``.
+
+    The mask is pooled into ``cell`` x ``cell`` cells (any set pixel sets the cell); each
+    8-connected group of cells gives a box; overlapping boxes are merged until none overlap."""
+    h, w = loose.shape
+    ph, pw = -(-h // cell) * cell, -(-w // cell) * cell
+    if (ph, pw) != (h, w):
+        loose = cv2.copyMakeBorder(loose, 0, ph - h, 0, pw - w, cv2.BORDER_CONSTANT, value=0)
+    # INTER_AREA at an integer factor is the exact cell mean: one set pixel gives >= 255/64 > 0.
+    pooled = cv2.resize(loose, (pw // cell, ph // cell), interpolation=cv2.INTER_AREA)
+    n, _, stats, _ = cv2.connectedComponentsWithStats((pooled > 0).view(np.uint8), connectivity=8)
+    boxes = [[int(s[0]), int(s[1]), int(s[0] + s[2]), int(s[1] + s[3])] for s in stats[1:n]]
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    boxes[i] = [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    out = []
+    for x0, y0, x1, y1 in boxes:
+        x0, y0 = x0 * cell, y0 * cell
+        x1, y1 = min(x1 * cell, w), min(y1 * cell, h)
+        out.append((x0, y0, x1 - x0, y1 - y0))
+    return out
+
+
+class ColorDetector:
+    """Detects every configured colour class in BGR images.
+
+    ``colors``: object name -> HSV box (:class:`robot.config.ColorSection`); ``open_kernel_px``:
+    side of a square morphological opening applied to each class mask, 0 = none. It is off by
+    default because a 3x3 opening eats the one-pixel tips of a rasterised disc and so moves a
+    ball's ``bottom`` up by a pixel; isolated speckle is removed by ``min_area_px`` instead."""
+
+    def __init__(self, colors: Mapping[str, ColorSection], open_kernel_px: int = 0):
+        if not colors:
+            raise ValueError("at least one colour class is needed")
+        self.colors = dict(colors)
+        self._loose_lo, self._loose_hi = loose_bounds(self.colors)
+        self._ranges = {name: [(np.array(lo, np.uint8), np.array(hi, np.uint8)) for lo, hi in hsv_ranges(c)]
+                        for name, c in self.colors.items()}
+        self._kernel = (cv2.getStructuringElement(cv2.MORPH_RECT, (open_kernel_px, open_kernel_px))
+                        if open_kernel_px > 1 else None)
+
+    def detect(self, image_bgr: np.ndarray, stamp: float, seq: int) -> DetectionFrame:
+        """All detections in one BGR uint8 (H, W, 3) image taken at ``stamp`` s, frame ``seq``.
+
+        Per class at most ``max_count`` blobs (the largest) with at least ``min_area_px`` px, in
+        decreasing area. Raises :class:`DetectionInputError` for an image of the wrong kind."""
+        if not isinstance(image_bgr, np.ndarray) or image_bgr.dtype != np.uint8 or image_bgr.ndim != 3 \
+                or image_bgr.shape[2] != 3 or image_bgr.shape[0] == 0 or image_bgr.shape[1] == 0:
+            raise DetectionInputError(
+                f"expected a BGR uint8 (H, W, 3) image, got {getattr(image_bgr, 'dtype', type(image_bgr))} "
+                f"{getattr(image_bgr, 'shape', '')}")
+        h, w = image_bgr.shape[:2]
+        hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
+        loose = cv2.inRange(hsv, self._loose_lo, self._loose_hi)
+        found: dict[str, list[Blob]] = {name: [] for name in self.colors}
+        for x, y, rw, rh in regions_of_interest(loose):
+            roi = hsv[y:y + rh, x:x + rw]
+            for name, ranges in self._ranges.items():
+                mask = cv2.inRange(roi, *ranges[0])
+                for lo, hi in ranges[1:]:
+                    mask |= cv2.inRange(roi, lo, hi)
+                if self._kernel is not None:
+                    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+                if not cv2.countNonZero(mask):
+                    continue
+                found[name].extend(blobs_of_mask(mask, (x, y), self.colors[name].min_area_px))
+        detections = []
+        for name, blobs in found.items():
+            blobs.sort(key=lambda b: (-b.area, b.top, b.left))
+            for blob in blobs[: self.colors[name].max_count]:
+                detections.append(detection_of_blob(name, blob, w, h))
+        return DetectionFrame(stamp=float(stamp), seq=int(seq), width=w, height=h, detections=tuple(detections))
+
+    def detect_whole_image(self, image_bgr: np.ndarray, stamp: float, seq: int) -> DetectionFrame:
+        """The same as :meth:`detect` without regions of interest: every class over the whole
+        image. Slower; the reference the region logic is tested against."""
+        h, w = image_bgr.shape[:2]
+        hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
+        detections = []
+        for name, color in self.colors.items():
+            mask = class_mask(hsv, color)
+            if self._kernel is not None:
+                mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+            blobs = blobs_of_mask(mask, (0, 0), color.min_area_px)
+            blobs.sort(key=lambda b: (-b.area, b.top, b.left))
+            detections += [detection_of_blob(name, b, w, h) for b in blobs[: color.max_count]]
+        return DetectionFrame(stamp=float(stamp), seq=int(seq), width=w, height=h, detections=tuple(detections))
+
+
+def perturb(frame: DetectionFrame, noise_px: float, drop_rate: float, rng: np.random.Generator) -> DetectionFrame:
+    """A copy of ``frame`` as a worse camera would give it, for experiments.
+
+    With probability ``drop_rate`` the whole frame's detections are dropped (a lost frame: the
+    stamp and seq stay). Otherwise every detection's centroid (u, v) and ``bottom`` get independent
+    zero-mean Gaussian noise of ``noise_px`` px standard deviation, and its bbox is shifted by the
+    rounded (u, v) noise. Pure: the only state is ``rng``."""
+    if not 0.0 <= drop_rate <= 1.0 or not math.isfinite(noise_px) or noise_px < 0.0:
+        raise ValueError(f"need 0 <= drop_rate <= 1 and noise_px >= 0, got {drop_rate}, {noise_px}")
+    if drop_rate > 0.0 and rng.random() < drop_rate:
+        return replace(frame, detections=())
+    if noise_px == 0.0 or not frame.detections:
+        return frame
+    noise = rng.normal(0.0, noise_px, size=(len(frame.detections), 3))
+    out = []
+    for d, (du, dv, db) in zip(frame.detections, noise):
+        left, top, bw, bh = d.bbox
+        out.append(replace(d, u=d.u + du, v=d.v + dv, bottom=d.bottom + db,
+                           bbox=(left + int(round(du)), top + int(round(dv)), bw, bh)))
+    return replace(frame, detections=tuple(out))

@@ -1,0 +1,292 @@
+"""Kalman-filtered object tracks in image coordinates.
+
+Every track owns one ``filterpy.kalman.KalmanFilter`` with a constant-velocity model over the
+state x = (u, v, bottom, du/dt, dv/dt, dbottom/dt) in px and px/s (image frame, see
+:mod:`robot.camera_model`), measured by z = (u, v, bottom) of a :class:`~robot.observation.Detection`.
+
+Noise parameters (:class:`TrackerParams`):
+
+- ``meas_sigma_px``: standard deviation of a detection's u, v and bottom (px). The colour detector
+  on clean frames is good to about a pixel; set it to the real detection noise.
+- ``accel_sigma_px_s2``: standard deviation of the image acceleration (px/s^2), the process noise
+  of the piecewise-constant white-acceleration model, Q = G G^T sigma_a^2 with G = (dt^2/2, dt)
+  per axis. 300 px/s^2 suits objects crossing a 320 px image in a few seconds at 30 Hz; raise it for a camera on a robot that turns fast.
+- ``init_vel_sigma_px_s``: velocity uncertainty of a new track (px/s).
+
+``dt`` comes from the frame stamps: dt <= 0 is never predicted over (a repeated stamp updates
+without prediction, an earlier stamp is refused and counted), a gap longer than ``max_coast_s``
+ends every track that was not seen in it.
+
+Association is per colour class: a Mahalanobis distance d^2 = y^T S^-1 y of each detection from
+each track's prediction, gated at ``gate_chi2`` (chi-square, 3 degrees of freedom), and assigned by
+``scipy.optimize.linear_sum_assignment`` on the negative log-likelihood d^2 + ln det S, so a
+long-coasting track with a huge covariance does not steal detections from a well-localised one.
+
+Life cycle: TENTATIVE (born from an unmatched detection) -> CONFIRMED after ``confirm_hits``
+hits -> COASTING while not detected -> LOST once unseen for ``max_coast_s``, reported in one frame
+and then deleted. A tentative track missed ``tentative_max_misses`` frames in a row is deleted
+silently (it was never an object). When a class already has as many live tracks as it may have
+objects (``max_count``) an unmatched detection re-acquires that class's longest-coasting track,
+keeping its id: there is only one ball, so a ball reappearing far from where it vanished is the
+same ball.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from robot.observation import Detection, DetectionFrame, Track, TrackFrame, TrackStatus, Visibility
+
+log = logging.getLogger(__name__)
+
+_H = np.hstack([np.eye(3), np.zeros((3, 3))])
+_BIG = 1e9
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Tuning of :class:`ObjectTracker` for a 30 Hz camera. Units in the field names."""
+
+    meas_sigma_px: float = 2.0
+    accel_sigma_px_s2: float = 300.0
+    init_vel_sigma_px_s: float = 150.0
+    gate_chi2: float = 25.0  # chi-square 3 dof: 99.998 % when the noise is as modelled
+    loose_gate_chi2: float = 100.0  # second pass: leftover tracks and detections, noise worse than modelled
+    confirm_hits: int = 3
+    tentative_max_misses: int = 2
+    max_coast_s: float = 1.0
+    size_smoothing: float = 0.5  # weight of a new bbox size in the smoothed width and height
+
+    def __post_init__(self):
+        if not (self.meas_sigma_px > 0 and self.accel_sigma_px_s2 > 0 and self.init_vel_sigma_px_s > 0
+                and 0 < self.gate_chi2 <= self.loose_gate_chi2 and self.max_coast_s > 0 and self.confirm_hits >= 1
+                and self.tentative_max_misses >= 1 and 0 < self.size_smoothing <= 1):
+            raise ValueError(f"invalid tracker parameters: {self}")
+
+
+def transition(dt: float) -> np.ndarray:
+    """6x6 constant-velocity state transition over ``dt`` s."""
+    f = np.eye(6)
+    f[0, 3] = f[1, 4] = f[2, 5] = dt
+    return f
+
+
+def process_noise(dt: float, accel_sigma: float) -> np.ndarray:
+    """6x6 white-acceleration process noise over ``dt`` s for ``accel_sigma`` px/s^2."""
+    q = accel_sigma ** 2
+    q_pp, q_pv, q_vv = dt ** 4 / 4.0 * q, dt ** 3 / 2.0 * q, dt ** 2 * q
+    out = np.zeros((6, 6))
+    for i in range(3):
+        out[i, i] = q_pp
+        out[i, i + 3] = out[i + 3, i] = q_pv
+        out[i + 3, i + 3] = q_vv
+    return out
+
+
+def measurement(d: Detection) -> np.ndarray:
+    return np.array([d.u, d.v, d.bottom], dtype=float)
+
+
+@dataclass
+class _TrackState:
+    track_id: int
+    name: str
+    kf: KalmanFilter
+    born: float
+    last_seen: float
+    width: float
+    height: float
+    visibility: Visibility
+    hits: int = 1
+    misses: int = 0
+    status: TrackStatus = TrackStatus.TENTATIVE
+
+    def innovation(self, z: np.ndarray, r: np.ndarray) -> tuple[float, float]:
+        """(Mahalanobis d^2, ln det S) of measurement z against the prediction."""
+        s = _H @ self.kf.P @ _H.T + r
+        y = z - self.kf.x[:3, 0]
+        sign, logdet = np.linalg.slogdet(s)
+        return float(y @ np.linalg.solve(s, y)), float(logdet)
+
+
+@dataclass
+class TrackerCounters:
+    """What the tracker refused: frames with a stamp before the previous one or not finite, and
+    detections with a non-finite coordinate."""
+
+    frames: int = 0
+    frames_refused: int = 0
+    detections_refused: int = 0
+    births: int = 0
+    reacquired: int = 0
+    lost: int = 0
+
+
+class ObjectTracker:
+    """Multi-object tracker over :class:`DetectionFrame` s; see the module docstring.
+
+    ``max_counts``: object name -> how many objects of that class can exist (from the colour
+    config's ``max_count``); a class not listed is unbounded (no re-acquisition)."""
+
+    def __init__(self, params: TrackerParams | None = None, max_counts: Mapping[str, int] | None = None):
+        self.params = params or TrackerParams()
+        self.max_counts = dict(max_counts or {})
+        self.counters = TrackerCounters()
+        self._tracks: list[_TrackState] = []
+        self._next_id = 1
+        self._last_stamp: float | None = None
+        self._last_output: TrackFrame | None = None
+        p = self.params
+        self._r = np.eye(3) * p.meas_sigma_px ** 2
+
+    # -- the life cycle ------------------------------------------------------------------------
+    def update(self, frame: DetectionFrame) -> TrackFrame:
+        """Advance every track to ``frame.stamp`` and correct it with the frame's detections."""
+        stamp = frame.stamp
+        if not math.isfinite(stamp) or (self._last_stamp is not None and stamp < self._last_stamp):
+            self.counters.frames_refused += 1
+            log.debug("frame %s refused: stamp %r after %r", frame.seq, stamp, self._last_stamp)
+            if self._last_output is not None:
+                return self._last_output
+            return TrackFrame(stamp if math.isfinite(stamp) else 0.0, frame.seq, frame.width, frame.height, ())
+        self.counters.frames += 1
+        dt = 0.0 if self._last_stamp is None else stamp - self._last_stamp
+        self._last_stamp = stamp
+        if dt > 0.0:
+            f, q = transition(dt), process_noise(dt, self.params.accel_sigma_px_s2)
+            for t in self._tracks:
+                t.kf.predict(F=f, Q=q)
+
+        by_class: dict[str, list[Detection]] = {}
+        for d in frame.detections:
+            if not (math.isfinite(d.u) and math.isfinite(d.v) and math.isfinite(d.bottom)):
+                self.counters.detections_refused += 1
+                continue
+            by_class.setdefault(d.name, []).append(d)
+
+        matched: set[int] = set()
+        for name, dets in by_class.items():
+            tracks = [t for t in self._tracks if t.name == name]
+            pairs, unmatched = self._associate(tracks, dets)
+            for ti, di in pairs:
+                self._correct(tracks[ti], dets[di], stamp)
+                matched.add(id(tracks[ti]))
+            for di in unmatched:
+                self._birth_or_reacquire(name, dets[di], stamp, matched)
+
+        out_tracks = []
+        survivors = []
+        p = self.params
+        for t in self._tracks:
+            if id(t) not in matched:
+                t.misses += 1
+                if t.status == TrackStatus.TENTATIVE:
+                    if t.misses >= p.tentative_max_misses:
+                        continue  # never an object: gone without a LOST report
+                elif stamp - t.last_seen > p.max_coast_s:
+                    t.status = TrackStatus.LOST
+                    self.counters.lost += 1
+                    out_tracks.append(self._record(t, stamp))
+                    continue
+                else:
+                    t.status = TrackStatus.COASTING
+            survivors.append(t)
+            out_tracks.append(self._record(t, stamp))
+        self._tracks = survivors
+        out_tracks.sort(key=lambda tr: tr.track_id)
+        self._last_output = TrackFrame(stamp, frame.seq, frame.width, frame.height, tuple(out_tracks))
+        return self._last_output
+
+    def reset(self) -> None:
+        """Forget every track (ids keep increasing)."""
+        self._tracks.clear()
+        self._last_stamp = None
+        self._last_output = None
+
+    # -- pieces --------------------------------------------------------------------------------
+    def _associate(self, tracks: list[_TrackState], dets: list[Detection]) -> tuple[list[tuple[int, int]], list[int]]:
+        """(track index, detection index) pairs and the unmatched detection indices. A first pass
+        at ``gate_chi2`` over everything; a second at ``loose_gate_chi2`` over what is left, so
+        noise worse than ``meas_sigma_px`` does not split one object into two tracks."""
+        if not tracks:
+            return [], list(range(len(dets)))
+        d2 = np.empty((len(tracks), len(dets)))
+        nll = np.empty_like(d2)
+        zs = [measurement(d) for d in dets]
+        for i, t in enumerate(tracks):
+            for j, z in enumerate(zs):
+                d2[i, j], logdet = t.innovation(z, self._r)
+                nll[i, j] = d2[i, j] + logdet
+        pairs: list[tuple[int, int]] = []
+        free_t, free_d = list(range(len(tracks))), list(range(len(dets)))
+        for gate in (self.params.gate_chi2, self.params.loose_gate_chi2):
+            if not free_t or not free_d:
+                break
+            sub_d2 = d2[np.ix_(free_t, free_d)]
+            cost = np.where(sub_d2 <= gate, nll[np.ix_(free_t, free_d)], _BIG)
+            rows, cols = linear_sum_assignment(cost)
+            new = [(free_t[i], free_d[j]) for i, j in zip(rows, cols) if cost[i, j] < _BIG]
+            pairs += new
+            free_t = [i for i in free_t if i not in {p[0] for p in new}]
+            free_d = [j for j in free_d if j not in {p[1] for p in new}]
+        return pairs, free_d
+
+    def _correct(self, t: _TrackState, d: Detection, stamp: float) -> None:
+        t.kf.update(measurement(d), R=self._r)
+        t.last_seen = stamp
+        t.hits += 1
+        t.misses = 0
+        a = self.params.size_smoothing
+        t.width = (1 - a) * t.width + a * d.bbox[2]
+        t.height = (1 - a) * t.height + a * d.bbox[3]
+        t.visibility = d.visibility
+        if t.status == TrackStatus.TENTATIVE:
+            if t.hits >= self.params.confirm_hits:
+                t.status = TrackStatus.CONFIRMED
+        else:
+            t.status = TrackStatus.CONFIRMED
+
+    def _new_filter(self, d: Detection) -> KalmanFilter:
+        p = self.params
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x = np.array([[d.u], [d.v], [d.bottom], [0.0], [0.0], [0.0]])
+        kf.H = _H.copy()
+        kf.R = self._r.copy()
+        kf.P = np.diag([p.meas_sigma_px ** 2] * 3 + [p.init_vel_sigma_px_s ** 2] * 3)
+        return kf
+
+    def _birth_or_reacquire(self, name: str, d: Detection, stamp: float, matched: set[int]) -> None:
+        live = [t for t in self._tracks if t.name == name]
+        limit = self.max_counts.get(name)
+        if limit is not None and len(live) >= limit:
+            coasting = [t for t in live if id(t) not in matched and t.status == TrackStatus.COASTING]
+            if not coasting:
+                return  # more blobs than objects: the detector keeps max_count, so this is rare
+            t = min(coasting, key=lambda c: c.last_seen)
+            t.kf = self._new_filter(d)
+            self.counters.reacquired += 1
+            self._correct(t, d, stamp)
+            t.hits -= 1  # re-initialised on this detection, not corrected by it
+            matched.add(id(t))
+            return
+        t = _TrackState(self._next_id, name, self._new_filter(d), stamp, stamp,
+                        float(d.bbox[2]), float(d.bbox[3]), d.visibility)
+        if self.params.confirm_hits <= 1:
+            t.status = TrackStatus.CONFIRMED
+        self._next_id += 1
+        self.counters.births += 1
+        self._tracks.append(t)
+        matched.add(id(t))
+
+    def _record(self, t: _TrackState, stamp: float) -> Track:
+        x, pm = t.kf.x[:, 0], t.kf.P
+        return Track(track_id=t.track_id, name=t.name, status=t.status,
+                     u=float(x[0]), v=float(x[1]), bottom=float(x[2]), width=t.width, height=t.height,
+                     vu=float(x[3]), vv=float(x[4]), sigma_px=float(math.sqrt(max(0.0, (pm[0, 0] + pm[1, 1]) / 2.0))),
+                     age_s=stamp - t.born, since_seen_s=stamp - t.last_seen, visibility=t.visibility)
