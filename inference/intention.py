@@ -1,0 +1,202 @@
+"""The per-robot intention inference engine (the proposed method, paper sections 2.4 and 3.1).
+
+Each frame of the observer's own tracks goes through, for every observed performer (one
+performer-coloured track id each):
+
+1. :class:`inference.estimation.PerformerViewEstimator`: the performer's estimated
+   :class:`~inference.view.SelfView` (Figs. 14, 15);
+2. every module's value state of that view (:func:`inference.modules.value_state`, the same
+   function the modules learned with), debounced: a new value state is accepted only after it
+   was seen in ``debounce_frames`` consecutive frames. That is the hysteresis at bin edges: an
+   estimate that flickers across an edge would otherwise make V go up and down and g random-walk
+   (FACTS.md);
+3. V of the accepted state from the module's value table, and its reliability g
+   (:mod:`inference.reliability`);
+4. the candidates and the intention (:mod:`inference.selector`).
+
+Bad input never raises out of :meth:`IntentionEngine.step`: an object that is not a TrackFrame, a
+frame with a non-finite or backward stamp, a track with non-finite or impossible numbers, are
+dropped and counted in :attr:`IntentionEngine.dropped` (reason -> count) and logged once per reason.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+from inference.estimation import PerformerViewEstimator
+from inference.reliability import ReliabilityTracker
+from inference.selector import select_intention
+from robot.camera_model import CameraMount, Intrinsics
+from robot.field import FieldSpec, PERFORMER
+from robot.observation import Track, TrackFrame, TrackStatus, Visibility
+
+log = logging.getLogger(__name__)
+
+_USABLE = (TrackStatus.CONFIRMED, TrackStatus.COASTING)
+
+
+@dataclass(frozen=True)
+class IntentionEstimate:
+    """What the observer believes one performer intends at ``stamp`` (s).
+
+    ``track_id``: the performer's track; ``values``: V per module (None before anything was
+    estimated); ``g``: reliability per module in [0, 1]; ``states``: accepted value state per
+    module; ``candidates``: modules whose V has been going up, best first; ``intention``: the
+    inferred module or None ("unknown"); ``method``: "value" (this engine) or "transition"."""
+
+    track_id: int
+    stamp: float
+    values: dict[str, float | None]
+    g: dict[str, float]
+    candidates: tuple[str, ...]
+    intention: str | None
+    states: dict[str, int] = field(default_factory=dict)
+    method: str = "value"
+
+
+def track_is_sane(t: object, width: int, height: int) -> bool:
+    """A track the engine may use: finite numbers, a positive size, a centroid not absurdly far
+    outside the image (coasting tracks may drift a little past the border)."""
+    if not isinstance(t, Track):
+        return False
+    try:
+        nums = (t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s)
+        if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in nums):
+            return False
+    except (AttributeError, TypeError):
+        return False
+    if t.width <= 0 or t.height <= 0 or t.width > 4 * width or t.height > 4 * height:
+        return False
+    return -width <= t.u <= 2 * width and -height <= t.bottom <= 2 * height
+
+
+class _Robot:
+    """Everything the engine keeps for one observed performer."""
+
+    def __init__(self, engine: "IntentionEngine"):
+        self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field)
+        self.reliability = ReliabilityTracker(engine.names, engine.beta)
+        self.state: dict[str, int | None] = {n: None for n in engine.names}
+        self.pending: dict[str, tuple[int | None, int]] = {n: (None, 0) for n in engine.names}
+        self.history: dict[str, deque] = {n: deque(maxlen=engine.rise_window + 1) for n in engine.names}
+        self.last_seen = -math.inf
+        self.last: IntentionEstimate | None = None
+
+
+class IntentionEngine:
+    """The proposed method for every observed performer.
+
+    ``modules``: a :class:`inference.artifact.LearnedModules` (``names``, ``specs``,
+    ``value_table(name)``); ``beta``: the reliability step; ``mount``, ``intr``: the OBSERVER's own
+    camera; ``level``: the candidate threshold on g; ``debounce_frames``: frames a new value state
+    must persist; ``rise_window``: frames over which the selector's "recent rise" is taken;
+    ``forget_after_s``: a performer track unseen this long is forgotten with its reliabilities."""
+
+    def __init__(self, modules, beta: float = 0.1, mount: CameraMount | None = None,
+                 intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
+                 debounce_frames: int = 2, rise_window: int = 15, forget_after_s: float = 2.0,
+                 max_robots: int = 16):
+        from inference.modules import value_state
+
+        self._value_state = value_state
+        self.modules = modules
+        self.names = tuple(modules.names)
+        self.specs = {s.name: s for s in modules.specs}
+        self.n_variables = {n: len(self.specs[n].variables) for n in self.names}
+        self.tables = {n: [float(v) for v in modules.value_table(n)] for n in self.names}
+        self.ranges = {n: (max(t) - min(t)) or 1.0 for n, t in self.tables.items()}
+        self.beta = beta
+        self.mount = mount or CameraMount()
+        self.intr = intr or Intrinsics()
+        self.field = field or FieldSpec()
+        self.level = level
+        self.debounce_frames = max(1, int(debounce_frames))
+        self.rise_window = max(1, int(rise_window))
+        self.forget_after_s = forget_after_s
+        self.max_robots = max_robots
+        self.robots: dict[int, _Robot] = {}
+        self.dropped: Counter = Counter()
+        self.frames = 0
+        self._last_stamp = -math.inf
+
+    def _drop(self, reason: str) -> None:
+        if not self.dropped[reason]:
+            log.warning("intention engine: dropping input (%s); counted in .dropped", reason)
+        self.dropped[reason] += 1
+
+    def step(self, frame: TrackFrame) -> list[IntentionEstimate]:
+        """One frame of the observer's tracks -> one estimate per performer track seen now."""
+        if not isinstance(frame, TrackFrame):
+            self._drop("not_a_track_frame")
+            return []
+        stamp = frame.stamp
+        if not isinstance(stamp, (int, float)) or not math.isfinite(stamp):
+            self._drop("bad_stamp")
+            return []
+        if stamp < self._last_stamp:
+            self._drop("stamp_backwards")
+            return []
+        if not isinstance(frame.tracks, (tuple, list)):
+            self._drop("bad_tracks")
+            return []
+        self._last_stamp = stamp
+        self.frames += 1
+        good = []
+        for t in frame.tracks:
+            if track_is_sane(t, frame.width, frame.height):
+                good.append(t)
+            else:
+                self._drop("bad_track")
+        if len(good) != len(frame.tracks):
+            frame = TrackFrame(stamp, frame.seq, frame.width, frame.height, tuple(good))
+        out = []
+        for perf in good:
+            if perf.name != PERFORMER or perf.status not in _USABLE:
+                continue
+            robot = self.robots.get(perf.track_id)
+            if robot is None:
+                if len(self.robots) >= self.max_robots:
+                    self._drop("too_many_robots")
+                    continue
+                robot = self.robots[perf.track_id] = _Robot(self)
+            robot.last_seen = stamp
+            out.append(self._step_robot(robot, frame, perf))
+        for tid in [tid for tid, r in self.robots.items() if stamp - r.last_seen > self.forget_after_s]:
+            del self.robots[tid]
+        return out
+
+    def _step_robot(self, robot: _Robot, frame: TrackFrame, perf: Track) -> IntentionEstimate:
+        # A performer cut by the image border has a wrong apparent size, hence a wrong scale: no
+        # new evidence this frame (V and g stay) rather than a false rise or fall.
+        if perf.visibility != Visibility.PARTIAL and perf.since_seen_s < 0.5:
+            view = robot.estimator.estimate(frame, perf)
+            for name in self.names:
+                s = self._value_state(self.specs[name], view)
+                cur = robot.state[name]
+                if cur is None:
+                    robot.state[name] = s
+                elif s != cur:
+                    p, k = robot.pending[name]
+                    k = k + 1 if p == s else 1
+                    if k >= self.debounce_frames:
+                        robot.state[name] = s
+                        robot.pending[name] = (None, 0)
+                    else:
+                        robot.pending[name] = (s, k)
+                else:
+                    robot.pending[name] = (None, 0)
+        values = {n: (self.tables[n][robot.state[n]] if robot.state[n] is not None else None) for n in self.names}
+        g = robot.reliability.update(values)
+        rise = {}
+        for n in self.names:
+            h = robot.history[n]
+            if values[n] is not None:
+                h.append(values[n])
+            rise[n] = (h[-1] - h[0]) / self.ranges[n] if len(h) >= 2 else 0.0
+        sel = select_intention(g, self.n_variables, rise, self.names, self.level)
+        est = IntentionEstimate(perf.track_id, frame.stamp, values, g, sel.candidates, sel.intention,
+                                {n: s for n, s in robot.state.items() if s is not None}, "value")
+        robot.last = est
+        return est
