@@ -170,6 +170,22 @@ class ObjectTracker:
                 continue
             by_class.setdefault(d.name, []).append(d)
 
+        # Tracks unseen for longer than max_coast_s end before association: after a long gap
+        # their covariance would admit any detection.
+        p = self.params
+        out_tracks = []
+        alive = []
+        for t in self._tracks:
+            if t.status != TrackStatus.TENTATIVE and stamp - t.last_seen > p.max_coast_s:
+                t.status = TrackStatus.LOST
+                self.counters.lost += 1
+                out_tracks.append(self._record(t, stamp))
+            elif t.status == TrackStatus.TENTATIVE and stamp - t.last_seen > p.max_coast_s:
+                continue
+            else:
+                alive.append(t)
+        self._tracks = alive
+
         matched: set[int] = set()
         for name, dets in by_class.items():
             tracks = [t for t in self._tracks if t.name == name]
@@ -180,9 +196,7 @@ class ObjectTracker:
             for di in unmatched:
                 self._birth_or_reacquire(name, dets[di], stamp, matched)
 
-        out_tracks = []
         survivors = []
-        p = self.params
         for t in self._tracks:
             if id(t) not in matched:
                 t.misses += 1

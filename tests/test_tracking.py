@@ -1,0 +1,229 @@
+"""Kalman tracking: noise reduction, ids through crossings and occlusions, the life cycle, dt."""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from perception.detection import ColorDetector, perturb
+from perception.pipeline import Perception
+from perception.tracking import ObjectTracker, TrackerParams
+from robot.camera_model import Intrinsics
+from robot.config import _default_colors
+from robot.field import FLOOR_RGB, OBJECT_RGB
+from robot.hal import Frame
+from robot.observation import Detection, DetectionFrame, TrackStatus
+
+pytestmark = pytest.mark.timeout(30)
+
+W, H, FPS = 320, 240, 30.0
+
+
+def det(name: str, u: float, v: float, bottom: float, size: int = 12) -> Detection:
+    return Detection(name, u, v, bottom, (int(u) - size // 2, int(v) - size // 2, size, size), float(size * size))
+
+
+def frame(stamp: float, seq: int, *dets: Detection) -> DetectionFrame:
+    return DetectionFrame(stamp, seq, W, H, tuple(dets))
+
+
+def smooth_paths(t: float) -> dict[str, tuple[float, float, float]]:
+    """Three objects on smooth (sinusoidal) image paths: (u, v, bottom) px at time t s."""
+    return {
+        "ball": (160 + 90 * math.sin(0.9 * t), 130 + 40 * math.sin(1.3 * t + 0.4), 138 + 40 * math.sin(1.3 * t + 0.4)),
+        "performer": (100 + 60 * math.cos(0.6 * t), 110 + 20 * math.sin(0.7 * t), 130 + 25 * math.sin(0.7 * t)),
+        "teammate1": (240 + 40 * math.sin(0.5 * t + 1.0), 90 + 10 * math.cos(0.4 * t), 105 + 12 * math.cos(0.4 * t)),
+    }
+
+
+def test_tracks_reduce_rms_error_by_30_percent():
+    """Detection noise 3 px std and 10 % of frames dropped: the tracks' RMS position error (u, v,
+    against the truth, on every frame after a 1 s warm-up, dropped frames included) is at least
+    30 % below the raw detections' RMS error."""
+    rng = np.random.default_rng(20240601)
+    tracker = ObjectTracker(TrackerParams(meas_sigma_px=3.0), {"ball": 1, "performer": 4, "teammate1": 1})
+    raw_sq, track_sq = [], []
+    for k in range(int(20 * FPS)):
+        t = k / FPS
+        truth = smooth_paths(t)
+        clean = frame(t, k, *(det(n, *p) for n, p in truth.items()))
+        noisy = perturb(clean, 3.0, 0.1, rng)
+        out = tracker.update(noisy)
+        if t < 1.0:
+            continue
+        for d in noisy.detections:
+            u, v, _ = truth[d.name]
+            raw_sq.append((d.u - u) ** 2 + (d.v - v) ** 2)
+        for tr in out.tracks:
+            assert tr.status in (TrackStatus.CONFIRMED, TrackStatus.COASTING)
+            u, v, _ = truth[tr.name]
+            track_sq.append((tr.u - u) ** 2 + (tr.v - v) ** 2)
+    raw_rms, track_rms = math.sqrt(np.mean(raw_sq)), math.sqrt(np.mean(track_sq))
+    assert len(track_sq) >= len(raw_sq)  # tracks exist in dropped frames too
+    assert raw_rms == pytest.approx(3.0 * math.sqrt(2), rel=0.1)
+    assert track_rms <= 0.7 * raw_rms, (track_rms, raw_rms)
+    assert tracker.counters.births == 3  # one id per object over 20 s
+
+
+def _id_of_nearest(tracks, u: float, v: float) -> int:
+    return min(tracks, key=lambda tr: (tr.u - u) ** 2 + (tr.v - v) ** 2).track_id
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_two_same_colour_robots_crossing_keep_their_ids(seed):
+    """Two performers cross in the image (one nearer: different bottom rows) with 1.5 px noise."""
+    rng = np.random.default_rng(seed)
+    tracker = ObjectTracker(max_counts={"performer": 4})
+    ids_a, ids_b = set(), set()
+    for k in range(90):
+        t = k / FPS
+        a = (40 + 240 * t / 3.0, 120.0, 150.0)
+        b = (280 - 240 * t / 3.0, 125.0, 140.0)
+        noisy = perturb(frame(t, k, det("performer", *a), det("performer", *b)), 1.5, 0.0, rng)
+        out = tracker.update(noisy)
+        tracks = out.of("performer")
+        if k >= 5:
+            assert len(tracks) == 2
+            ids_a.add(_id_of_nearest(tracks, a[0], a[1]))
+            ids_b.add(_id_of_nearest(tracks, b[0], b[1]))
+    assert len(ids_a) == 1 and len(ids_b) == 1 and ids_a != ids_b
+
+
+def _bgr(name):
+    r, g, b = OBJECT_RGB[name]
+    return (round(b * 255), round(g * 255), round(r * 255))
+
+
+def test_drawn_robots_crossing_through_a_merged_blob_keep_their_ids():
+    """Real pixels: two performer rectangles pass over each other, so for a few frames the
+    detector sees one merged blob; the tracks coast through and keep their ids."""
+    perception = Perception(_default_colors(), Intrinsics())
+    ids_a, ids_b = set(), set()
+    merged_frames = 0
+    for k in range(75):
+        t = k / FPS
+        img = np.full((H, W, 3), [round(c * 255) for c in FLOOR_RGB[::-1]], np.uint8)
+        ax, bx = int(40 + 100 * t), int(270 - 100 * t)
+        cv2.rectangle(img, (ax - 10, 100), (ax + 10, 140), _bgr("performer"), -1)
+        cv2.rectangle(img, (bx - 8, 108), (bx + 8, 136), _bgr("performer"), -1)
+        dets, tracks = perception.process(Frame(img, t, k))
+        merged_frames += len(dets.of("performer")) == 1
+        live = [tr for tr in tracks.of("performer") if tr.status != TrackStatus.LOST]
+        if k >= 5 and abs(ax - bx) > 40:
+            assert len(live) == 2
+            ids_a.add(_id_of_nearest(live, ax, 120))
+            ids_b.add(_id_of_nearest(live, bx, 122))
+    assert merged_frames >= 3
+    assert len(ids_a) == 1 and len(ids_b) == 1 and ids_a != ids_b
+
+
+def test_id_survives_half_second_occlusion():
+    tracker = ObjectTracker(max_counts={"teammate2": 1})
+    seen = []
+    for k in range(120):
+        t = k / FPS
+        u = 60 + 80 * t
+        occluded = 1.0 <= t < 1.5
+        out = tracker.update(frame(t, k, *(() if occluded else (det("teammate2", u, 100.0, 120.0),))))
+        (tr,) = out.tracks
+        seen.append(tr.track_id)
+        if occluded:
+            assert tr.status == TrackStatus.COASTING
+            assert tr.u == pytest.approx(u, abs=3.0)  # the prediction follows the motion
+        elif t > 0.2:
+            assert tr.status == TrackStatus.CONFIRMED
+    assert set(seen) == {seen[0]}
+
+
+def test_single_object_reacquired_far_away_keeps_its_id():
+    tracker = ObjectTracker(max_counts={"ball": 1})
+    for k in range(10):
+        tracker.update(frame(k / FPS, k, det("ball", 50.0, 50.0, 56.0)))
+    for k in range(10, 20):
+        tracker.update(frame(k / FPS, k))
+    out = tracker.update(frame(20 / FPS, 20, det("ball", 280.0, 200.0, 206.0)))
+    (tr,) = out.tracks
+    assert tr.track_id == 1 and tr.status == TrackStatus.CONFIRMED and tr.u == pytest.approx(280.0, abs=0.5)
+    assert tracker.counters.reacquired == 1
+
+
+def test_track_goes_lost_after_max_coast_and_is_deleted():
+    params = TrackerParams(max_coast_s=0.8)
+    tracker = ObjectTracker(params)
+    for k in range(10):
+        tracker.update(frame(k / FPS, k, det("ball", 100.0, 100.0, 106.0)))
+    last_seen = 9 / FPS
+    statuses = []
+    for k in range(10, 60):
+        t = k / FPS
+        out = tracker.update(frame(t, k))
+        statuses.append((t - last_seen, [tr.status for tr in out.tracks]))
+    for gap, st in statuses:
+        if gap <= 0.8 + 1e-9:
+            assert st == [TrackStatus.COASTING]
+    lost = [gap for gap, st in statuses if st == [TrackStatus.LOST]]
+    assert len(lost) == 1 and 0.8 < lost[0] <= 0.8 + 1.5 / FPS
+    assert all(st == [] for gap, st in statuses if gap > lost[0])
+    assert tracker.counters.lost == 1
+
+
+def test_single_spurious_detection_never_confirms():
+    tracker = ObjectTracker()
+    out = tracker.update(frame(0.0, 0, det("ball", 10.0, 10.0, 16.0)))
+    assert [tr.status for tr in out.tracks] == [TrackStatus.TENTATIVE]
+    out = tracker.update(frame(1 / FPS, 1))
+    out = tracker.update(frame(2 / FPS, 2))
+    assert out.tracks == () and tracker.counters.lost == 0
+
+
+def test_confirmation_after_hits():
+    tracker = ObjectTracker(TrackerParams(confirm_hits=3))
+    st = [tracker.update(frame(k / FPS, k, det("ball", 100.0 + k, 50.0, 56.0))).tracks[0].status for k in range(4)]
+    assert st == [TrackStatus.TENTATIVE, TrackStatus.TENTATIVE, TrackStatus.CONFIRMED, TrackStatus.CONFIRMED]
+
+
+def test_dt_from_irregular_stamps():
+    """Stamps 10..70 ms apart: the velocity estimate matches the true image velocity (px/s),
+    which a fixed 1/30 s step could not give."""
+    rng = np.random.default_rng(5)
+    tracker = ObjectTracker(TrackerParams(meas_sigma_px=0.5))
+    t, velocity = 0.0, (90.0, -30.0)
+    for k in range(150):
+        u, v = 40 + velocity[0] * t, 200 + velocity[1] * t
+        out = tracker.update(frame(t, k, det("ball", u, v, v + 6)))
+        t += float(rng.uniform(0.01, 0.07))
+    (tr,) = out.tracks
+    assert tr.vu == pytest.approx(velocity[0], abs=3.0) and tr.vv == pytest.approx(velocity[1], abs=3.0)
+    assert tr.age_s == pytest.approx(out.stamp, abs=1e-9)
+
+
+def test_bad_stamps_and_detections_are_counted_not_fatal():
+    tracker = ObjectTracker(TrackerParams(confirm_hits=2))
+    first = tracker.update(frame(1.0, 0, det("ball", 100.0, 100.0, 106.0)))
+    # an earlier stamp: refused, the previous output returned
+    assert tracker.update(frame(0.5, 1, det("ball", 10.0, 10.0, 16.0))) is first
+    assert tracker.update(frame(float("nan"), 2)) is first
+    assert tracker.counters.frames_refused == 2
+    # a repeated stamp updates without prediction
+    out = tracker.update(frame(1.0, 3, det("ball", 101.0, 100.0, 106.0)))
+    assert len(out.tracks) == 1 and 100.0 < out.tracks[0].u < 101.0
+    out = tracker.update(frame(1.1, 4, Detection("ball", float("nan"), 100.0, 106.0, (95, 95, 10, 10), 100.0)))
+    assert tracker.counters.detections_refused == 1 and len(out.tracks) == 1
+    # a gap far beyond max_coast_s: the old track is lost, the new detection starts a new one
+    out = tracker.update(frame(30.0, 5, det("ball", 200.0, 100.0, 106.0)))
+    assert sorted((tr.track_id, tr.status) for tr in out.tracks) == [(1, TrackStatus.LOST), (2, TrackStatus.TENTATIVE)]
+
+
+def test_pipeline_accepts_images_and_detection_frames():
+    perception = Perception(_default_colors(), Intrinsics())
+    img = np.full((H, W, 3), 89, np.uint8)
+    cv2.circle(img, (100, 80), 9, _bgr("ball"), -1)
+    dets, tracks = perception.process(Frame(img, 0.0, 0))
+    assert [d.name for d in dets.detections] == ["ball"] and tracks.tracks[0].u == pytest.approx(100.0)
+    ready = DetectionFrame(1 / FPS, 1, W, H, (det("ball", 101.0, 80.0, 89.0),))
+    dets2, tracks2 = perception.process(ready)
+    assert dets2 is ready and tracks2.tracks[0].track_id == tracks.tracks[0].track_id
+    with pytest.raises(TypeError):
+        perception.process("not a frame")
