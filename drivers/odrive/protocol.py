@@ -134,8 +134,11 @@ def split_id(arbitration_id: int) -> tuple[int, int]:
 
 
 def _msg(node_id: int, cmd: int, data: bytes = b"", rtr: bool = False) -> can.Message:
+    # The DLC must be the payload length: writers such as BLF and some interfaces trust it, not
+    # len(data). RTR requests carry no data; 0.6 firmware answers them whatever their DLC, and 8 is
+    # what ODrive's own tools send.
     return can.Message(arbitration_id=arbitration_id(node_id, cmd), data=data, is_extended_id=False,
-                       is_remote_frame=rtr, dlc=0 if not rtr else 8)
+                       is_remote_frame=rtr, dlc=8 if rtr else len(data))
 
 
 def _uint(name: str, value: int, bits: int) -> int:

@@ -1,0 +1,216 @@
+"""The simulated ODrive 0.6 firmware: its state machine (pure, on explicit times) and the
+SimulatedODriveBus on a real python-can virtual bus."""
+import math
+import time
+
+import can
+import pytest
+
+from drivers.odrive import protocol as p
+from drivers.odrive.protocol import AxisState, Cmd, Command
+from sim_backend.odrive_node import ESTOP_REQUESTED, WATCHDOG_TIMER_EXPIRED, SimulatedODriveBus, SimulatedODriveNode
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def cmd(node, c, *args, request=False):
+    return Command(node, c, tuple(args), request)
+
+
+def armed_node(now=0.0, input_mode=2, **kw) -> SimulatedODriveNode:
+    n = SimulatedODriveNode(1, **kw)
+    n.handle(cmd(1, Cmd.SET_CONTROLLER_MODE, 2, input_mode), now)
+    n.handle(cmd(1, Cmd.SET_AXIS_STATE, 8), now)
+    n.advance(0.0, now + n.closed_loop_delay_s + 1e-6)
+    assert n.axis_state == AxisState.CLOSED_LOOP_CONTROL
+    return n
+
+
+def run(node, t0, t1, dt=0.001, feed_every=None):
+    """Advance from t0 to t1 in dt steps, feeding the watchdog with a zero-change frame."""
+    t = t0
+    while t < t1 - 1e-12:
+        t += dt
+        if feed_every and (round(t / dt) % round(feed_every / dt) == 0):
+            node.handle(cmd(node.node_id, Cmd.SET_INPUT_VEL, node.input_vel, 0.0), t)
+        node.advance(dt, t)
+    return t
+
+
+def test_closed_loop_takes_its_delay_and_the_heartbeat_says_so():
+    n = SimulatedODriveNode(4, closed_loop_delay_s=0.05)
+    n.handle(cmd(4, Cmd.SET_AXIS_STATE, 8), 1.0)
+    n.advance(0.01, 1.04)
+    assert n.axis_state == AxisState.IDLE
+    assert p.decode_telemetry(n.due_telemetry(1.04)[0]).axis_state == AxisState.IDLE
+    n.advance(0.011, 1.051)
+    assert n.axis_state == AxisState.CLOSED_LOOP_CONTROL
+    hb = p.decode_telemetry(n.handle(cmd(4, Cmd.HEARTBEAT, request=True), 1.051)[0])
+    assert hb == p.Heartbeat(4, 0, AxisState.CLOSED_LOOP_CONTROL, 0, True)
+
+
+def test_vel_ramp_and_passthrough():
+    n = armed_node(input_mode=2, vel_ramp_rate=40.0)
+    n.handle(cmd(1, Cmd.SET_INPUT_VEL, 10.0, 0.0), 0.06)
+    run(n, 0.06, 0.16, feed_every=0.01)
+    assert n.velocity == pytest.approx(4.0, abs=0.05)  # 40 rev/s^2 for 0.1 s
+    run(n, 0.16, 0.46, feed_every=0.01)
+    assert n.velocity == pytest.approx(10.0)
+    # position: ramp 0.25 s to 10 rev/s (1.25 rev), then 0.15 s at 10 rev/s (1.5 rev)
+    assert n.position == pytest.approx(2.75, abs=0.02)
+    m = armed_node(input_mode=1)
+    m.handle(cmd(1, Cmd.SET_INPUT_VEL, -3.0, 0.0), 0.06)
+    m.advance(0.001, 0.061)
+    assert m.velocity == -3.0
+
+
+def test_velocity_is_limited_and_needs_velocity_mode():
+    n = armed_node(input_mode=1, vel_limit=5.0)
+    n.handle(cmd(1, Cmd.SET_INPUT_VEL, 50.0, 0.0), 0.06)
+    n.advance(0.001, 0.061)
+    assert n.velocity == 5.0
+    # position control (the factory default): a velocity setpoint does not turn the wheel
+    q = SimulatedODriveNode(2)
+    q.handle(cmd(2, Cmd.SET_AXIS_STATE, 8), 0.0)
+    q.advance(0.06, 0.06)
+    q.handle(cmd(2, Cmd.SET_INPUT_VEL, 3.0, 0.0), 0.06)
+    run(q, 0.06, 0.1, feed_every=0.01)
+    assert q.velocity == 0.0
+
+
+def test_watchdog_disarms_within_its_timeout_and_frames_keep_it_fed():
+    n = armed_node(watchdog_timeout_s=0.2)
+    n.handle(cmd(1, Cmd.SET_INPUT_VEL, 2.0, 0.0), 0.06)
+    run(n, 0.06, 1.0, feed_every=0.05)
+    assert n.axis_state == AxisState.CLOSED_LOOP_CONTROL  # fed every 50 ms: stays armed
+    t = 1.0
+    while n.axis_state == AxisState.CLOSED_LOOP_CONTROL:
+        t += 0.001
+        n.advance(0.001, t)
+    assert 0.19 < t - 1.0 <= 0.2 + 0.002
+    assert n.active_errors & WATCHDOG_TIMER_EXPIRED and n.disarm_reason & WATCHDOG_TIMER_EXPIRED
+    assert n.input_vel == 0.0
+    run(n, t, t + 0.5)
+    assert n.velocity == 0.0  # the wheel has stopped
+
+
+def test_estop_latches_until_clear_errors():
+    n = armed_node()
+    n.handle(cmd(1, Cmd.ESTOP), 0.1)
+    assert n.axis_state == AxisState.IDLE and n.active_errors == ESTOP_REQUESTED
+    err = p.decode_telemetry(n.handle(cmd(1, Cmd.GET_ERROR, request=True), 0.1)[0])
+    assert err == p.ErrorStatus(1, ESTOP_REQUESTED, ESTOP_REQUESTED)
+    n.handle(cmd(1, Cmd.SET_AXIS_STATE, 8), 0.2)
+    n.advance(0.2, 0.4)
+    assert n.axis_state == AxisState.IDLE  # refused while latched
+    hb = p.decode_telemetry(n.due_telemetry(0.4)[0])
+    assert hb.axis_error == ESTOP_REQUESTED
+    n.handle(cmd(1, Cmd.CLEAR_ERRORS, 0), 0.5)
+    n.handle(cmd(1, Cmd.SET_AXIS_STATE, 8), 0.5)
+    n.advance(0.06, 0.56)
+    assert n.axis_state == AxisState.CLOSED_LOOP_CONTROL and n.active_errors == 0
+
+
+def test_non_finite_velocity_never_changes_the_setpoint():
+    n = armed_node(input_mode=1)
+    n.handle(cmd(1, Cmd.SET_INPUT_VEL, 1.0, 0.0), 0.06)
+    for bad in (math.nan, math.inf, -math.inf):
+        n.handle(cmd(1, Cmd.SET_INPUT_VEL, bad, 0.0), 0.07)
+        n.advance(0.001, 0.071)
+        assert n.input_vel == 1.0 and n.velocity == 1.0
+    assert n.counters["drop_non_finite"] == 3
+
+
+def test_requests_reboot_and_offline():
+    n = armed_node(input_mode=1)
+    n.handle(cmd(1, Cmd.SET_INPUT_VEL, 2.0, 0.0), 0.06)
+    run(n, 0.06, 0.56, feed_every=0.01)
+    enc = p.decode_telemetry(n.handle(cmd(1, Cmd.GET_ENCODER_ESTIMATES, request=True), 0.56)[0])
+    assert enc.vel_rev_s == 2.0 and enc.pos_rev == pytest.approx(1.0, abs=0.01)
+    bus = p.decode_telemetry(n.handle(cmd(1, Cmd.GET_BUS_VOLTAGE_CURRENT, request=True), 0.56)[0])
+    assert bus.voltage == 24.0 and bus.current > 0
+    n.handle(cmd(1, Cmd.REBOOT, 0), 0.6)
+    assert n.axis_state == AxisState.IDLE and n.position == 0.0 and n.control_mode == 3
+    n.online = False
+    assert n.handle(cmd(1, Cmd.GET_ERROR, request=True), 0.7) == []
+    assert n.due_telemetry(5.0) == []
+
+
+def test_telemetry_periods():
+    n = SimulatedODriveNode(0, heartbeat_period_s=0.1, encoder_period_s=0.01)
+    frames = []
+    t = 0.0
+    for _ in range(1000):  # 1 s at 1 kHz
+        n.advance(0.001, t)
+        frames += n.due_telemetry(t)
+        t += 0.001
+    kinds = [p.decode_telemetry(f) for f in frames]
+    assert sum(isinstance(k, p.Heartbeat) for k in kinds) == 10
+    assert sum(isinstance(k, p.EncoderEstimates) for k in kinds) == 100
+
+
+def test_bus_counts_garbage_and_still_obeys(can_channel):
+    node_bus = can.Bus(channel=can_channel, interface="virtual")
+    host = can.Bus(channel=can_channel, interface="virtual")
+    nodes = [SimulatedODriveNode(0), SimulatedODriveNode(1)]
+    try:
+        with SimulatedODriveBus(node_bus, nodes) as sim:
+            garbage = [
+                can.Message(arbitration_id=0x00D, is_extended_id=False, data=b"\x00\x00"),            # short setpoint
+                can.Message(arbitration_id=0x00D, is_extended_id=False, data=bytes.fromhex("0000c07f00000000")),  # NaN
+                can.Message(arbitration_id=0x01F, is_extended_id=False, data=b"\x01"),                # unknown cmd
+                can.Message(arbitration_id=0x00D, is_extended_id=True, data=bytes(8)),                # extended id
+                can.Message(arbitration_id=(40 << 5) | 0x0D, is_extended_id=False,                  # node 40: not here
+                            data=bytes.fromhex("0000204100000000")),
+                can.Message(arbitration_id=0x027, is_extended_id=False, data=b"\x08"),                # short axis state
+            ]
+            for g in garbage:
+                host.send(g)
+            deadline = time.monotonic() + 2.0
+            while sim.counters["rx"] < len(garbage) and time.monotonic() < deadline:
+                time.sleep(0.005)
+            c = sim.counters
+            assert c["drop_bad_length"] == 2 and c["drop_non_finite"] == 1 and c["drop_unknown_cmd"] == 1
+            assert c["drop_extended_id"] == 1 and c["drop_other_node"] == 1
+            assert all(n.axis_state == AxisState.IDLE and n.velocity == 0.0 for n in nodes)
+            # after all that, a real request is still answered on the bus
+            host.send(p.encode_request(1, Cmd.GET_ERROR))
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                msg = host.recv(timeout=0.5)
+                if msg is not None and msg.arbitration_id == 0x023:
+                    assert p.decode_telemetry(msg) == p.ErrorStatus(1, 0, 0)
+                    break
+            else:
+                pytest.fail("no Get_Error answer")
+    finally:
+        host.shutdown()
+        node_bus.shutdown()
+
+
+def test_watchdog_on_the_bus_when_the_host_stops(can_channel):
+    """A host arms a node with raw frames, streams setpoints, then falls silent: the node on the
+    bus disarms within its watchdog timeout and stops."""
+    node_bus = can.Bus(channel=can_channel, interface="virtual")
+    host = can.Bus(channel=can_channel, interface="virtual")
+    node = SimulatedODriveNode(3, watchdog_timeout_s=0.15)
+    try:
+        with SimulatedODriveBus(node_bus, [node]):
+            host.send(p.encode_set_controller_mode(3, 2, 1))
+            host.send(p.encode_set_axis_state(3, 8))
+            for _ in range(30):
+                host.send(p.encode_set_input_vel(3, 2.0))
+                time.sleep(0.01)
+            assert node.axis_state == AxisState.CLOSED_LOOP_CONTROL and node.velocity == 2.0
+            t_last = time.monotonic()
+            while node.axis_state == AxisState.CLOSED_LOOP_CONTROL and time.monotonic() - t_last < 1.0:
+                time.sleep(0.001)
+            silent = time.monotonic() - t_last
+            assert node.axis_state == AxisState.IDLE
+            assert silent <= 0.15 + 0.03  # timeout plus scheduling slack of the 1 kHz step thread
+            assert node.disarm_reason & WATCHDOG_TIMER_EXPIRED
+            time.sleep(0.2)
+            assert node.velocity == 0.0
+    finally:
+        host.shutdown()
+        node_bus.shutdown()
