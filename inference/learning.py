@@ -1,0 +1,347 @@
+"""Learning the behaviour modules by model-based reinforcement learning from the robot's own
+experience in the simulated world (the approach of the paper's group: count, then plan).
+
+Per module, in a World of its own (``sim_backend.learning_env``), with the geometric camera:
+
+1. **Exploration** (60 % of the experience): short rollouts (25 decisions) of uniformly random
+   actions, each held for 1-4 decisions, from random restarts over the field, so every reachable policy state is visited
+   ("many experiences enough to cover all exploration space", section 4).
+2. **Planning**: count transitions N(s, a, s') and rewards over the *policy* states, then value
+   iteration with the module's discount gives Q and the greedy policy.
+3. **On-policy refinement** (two rounds of 20 %): epsilon-greedy rollouts (epsilon 0.15, then
+   0.05) of the current policy from random restarts, added to the model, re-planned after each.
+   These rollouts also count transitions between **value states** (Table 1's variables), into
+   success and failure: the on-policy model P(s'|s) over value states.
+4. **V over value states** = policy evaluation of the learned policy on that aggregated on-policy
+   model: V = p_success * r + gamma * P V (solved exactly). This is the V that inference looks up:
+   it depends only on what an outside observer can estimate, and it is highest where success is
+   near (the "mountain" of Fig. 3).
+
+Rewards: ``reward.value`` on the decision that reaches the goal event (terminal); failure (the
+ball in the wrong goal) is terminal with 0; running out of ``max_steps`` just ends the rollout.
+Everything is seeded: the module's Generator is ``default_rng([seed, crc32(name)])`` and PyBullet
+DIRECT is deterministic, so a seed reproduces a module exactly.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from inference.modules import ActionSet, ModuleSpec, policy_state, value_state
+
+log = logging.getLogger(__name__)
+
+EXPLORE_FRACTION = 0.6
+EXPLORE_ROLLOUT = 25  # decisions per random rollout
+REFINE_EPSILONS = (0.15, 0.05)
+VI_TOLERANCE = 1e-6
+VI_MAX_ITERATIONS = 2000
+
+
+@dataclass
+class ModuleResult:
+    """What one module learned. Policy-state arrays: ``q`` (P, A), ``policy`` (P,) greedy action
+    (-1 where no action was ever tried), ``policy_visits`` (P,). Value-state arrays: ``v`` (S,),
+    ``value_counts`` (S, S + 2) on-policy transition counts (last two columns: into success, into
+    failure), ``value_visits`` (S,)."""
+
+    name: str
+    q: np.ndarray
+    policy: np.ndarray
+    policy_visits: np.ndarray
+    v: np.ndarray
+    value_counts: np.ndarray
+    experience: int
+    episodes: int
+    onpolicy_success_rate: float
+    seconds: float
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def value_visits(self) -> np.ndarray:
+        return self.value_counts.sum(axis=1)
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.experience / self.seconds if self.seconds > 0 else float("nan")
+
+
+class TransitionModel:
+    """Counted experience over policy states: (s, a, r, s', terminal) tuples, planned over by
+    value iteration."""
+
+    def __init__(self, n_states: int, n_actions: int):
+        self.n_states, self.n_actions = n_states, n_actions
+        self._rows: list[tuple[int, int, float, int, bool]] = []
+
+    def add(self, s: int, a: int, r: float, s2: int, terminal: bool) -> None:
+        self._rows.append((s, a, r, s2, terminal))
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def solve(self, discount: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Value iteration on the counted model. Returns (Q (P, A) with NaN for untried pairs,
+        greedy policy (P,) with -1 for states never acted in, visits (P,))."""
+        P, A = self.n_states, self.n_actions
+        rows = np.array(self._rows, dtype=np.float64).reshape(-1, 5)
+        s, a, r, s2, term = rows[:, 0].astype(np.int64), rows[:, 1].astype(np.int64), rows[:, 2], rows[:, 3].astype(np.int64), rows[:, 4] > 0
+        sa = s * A + a
+        n_sa = np.bincount(sa, minlength=P * A).astype(np.float64)
+        tried = n_sa > 0
+        r_sa = np.zeros(P * A)
+        r_sa[tried] = np.bincount(sa, weights=r, minlength=P * A)[tried] / n_sa[tried]
+        cont = ~term
+        keys, counts = np.unique(sa[cont] * P + s2[cont], return_counts=True)
+        k_sa, k_s2 = keys // P, keys % P
+        w = counts / n_sa[k_sa]
+        v = np.zeros(P)
+        q = np.full(P * A, -np.inf)
+        for _ in range(VI_MAX_ITERATIONS):
+            q[tried] = (r_sa + discount * np.bincount(k_sa, weights=w * v[k_s2], minlength=P * A))[tried]
+            qm = q.reshape(P, A)
+            v_new = np.where(np.isfinite(qm).any(axis=1), qm.max(axis=1), 0.0)
+            if np.max(np.abs(v_new - v)) < VI_TOLERANCE:
+                v = v_new
+                break
+            v = v_new
+        qm = q.reshape(P, A)
+        acted = np.isfinite(qm).any(axis=1)
+        policy = np.where(acted, np.argmax(np.where(np.isfinite(qm), qm, -1.0), axis=1), -1).astype(np.int16)
+        visits = np.bincount(s, minlength=P).astype(np.int32)
+        return np.where(np.isfinite(qm), qm, np.nan), policy, visits
+
+
+def evaluate_value_states(counts: np.ndarray, reward: float, discount: float) -> np.ndarray:
+    """Policy evaluation on the aggregated on-policy model over value states.
+
+    ``counts`` (S, S + 2): transitions s -> s' (first S columns), s -> success, s -> failure.
+    V(s) = p_success(s) * reward + discount * sum_s' P(s'|s) V(s'); states never visited get 0."""
+    S = counts.shape[0]
+    n = counts.sum(axis=1).astype(np.float64)
+    seen = n > 0
+    p = np.zeros((S, S))
+    p[seen] = counts[seen, :S] / n[seen, None]
+    p_success = np.zeros(S)
+    p_success[seen] = counts[seen, S] / n[seen]
+    return np.linalg.solve(np.eye(S) - discount * p, p_success * reward)
+
+
+def module_rng(seed: int, name: str) -> np.random.Generator:
+    """The Generator of one module's learning: a pure function of the seed and the module name."""
+    return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+
+
+def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: int | None = None,
+                 progress=None, env_factory=None) -> ModuleResult:
+    """Learn one module from ``experience`` decisions (default ``spec.experience``).
+
+    ``progress(n)`` is called with the number of new decisions now and then. ``env_factory(spec,
+    actions, rng)`` builds the environment (default :class:`sim_backend.learning_env.LearningEnv`)."""
+    if env_factory is None:
+        from sim_backend.learning_env import LearningEnv as env_factory
+    total = int(experience if experience is not None else spec.experience)
+    if total < 100:
+        raise ValueError(f"experience must be at least 100 decisions, got {total}")
+    rng = module_rng(seed, spec.name)
+    A, S = len(actions), spec.n_states
+    model = TransitionModel(spec.n_policy_states, A)
+    counts = np.zeros((S, S + 2), dtype=np.int64)
+    t0 = time.perf_counter()
+    episodes = 0
+    onpolicy = [0, 0]  # successes, episodes
+    reported = 0
+
+    def report(env):
+        nonlocal reported
+        if progress is not None and env.decisions - reported >= 250:
+            progress(env.decisions - reported)
+            reported = env.decisions
+
+    with env_factory(spec, actions, rng) as env:
+        budget = int(total * EXPLORE_FRACTION)
+        while env.decisions < budget:
+            episodes += 1
+            view = env.reset()
+            s = policy_state(spec, view)
+            hold = 0
+            for _ in range(EXPLORE_ROLLOUT):
+                if hold <= 0:  # a random action held 1-4 decisions: random walks that go somewhere
+                    a, hold = int(rng.integers(A)), int(rng.integers(1, 5))
+                hold -= 1
+                view, r, outcome = env.step(a)
+                s2 = policy_state(spec, view)
+                model.add(s, a, r, s2, outcome is not None)
+                s = s2
+                report(env)
+                if outcome is not None or env.decisions >= budget:
+                    break
+        q, policy, visits = model.solve(spec.discount)
+        rounds = len(REFINE_EPSILONS)
+        for k, eps in enumerate(REFINE_EPSILONS):
+            budget = int(total * (EXPLORE_FRACTION + (1 - EXPLORE_FRACTION) * (k + 1) / rounds))
+            if k == rounds - 1:
+                budget = total
+            while env.decisions < budget:
+                episodes += 1
+                onpolicy[1] += 1
+                view = env.reset()
+                s, vs = policy_state(spec, view), value_state(spec, view)
+                for _ in range(spec.max_steps):
+                    if rng.random() < eps or policy[s] < 0:
+                        a = int(rng.integers(A))
+                    else:
+                        a = int(policy[s])
+                    view, r, outcome = env.step(a)
+                    s2, vs2 = policy_state(spec, view), value_state(spec, view)
+                    model.add(s, a, r, s2, outcome is not None)
+                    if outcome == "success":
+                        counts[vs, S] += 1
+                        onpolicy[0] += 1
+                    elif outcome == "failure":
+                        counts[vs, S + 1] += 1
+                    else:
+                        counts[vs, vs2] += 1
+                    s, vs = s2, vs2
+                    report(env)
+                    if outcome is not None or env.decisions >= budget:
+                        break
+            q, policy, visits = model.solve(spec.discount)
+        decisions = env.decisions
+    if progress is not None and decisions > reported:
+        progress(decisions - reported)
+    v = evaluate_value_states(counts, spec.reward["value"], spec.discount)
+    seconds = time.perf_counter() - t0
+    rate = onpolicy[0] / onpolicy[1] if onpolicy[1] else 0.0
+    log.info("%s: %d decisions, %d episodes, on-policy success %.2f, %.1f s", spec.name, decisions, episodes, rate, seconds)
+    return ModuleResult(spec.name, q.astype(np.float32), policy, visits, v, counts.astype(np.int32), decisions,
+                        episodes, rate, seconds)
+
+
+# --- all modules, both cores ------------------------------------------------------------------
+
+_progress_queue = None
+
+
+def _init_worker(queue) -> None:
+    global _progress_queue
+    _progress_queue = queue
+
+
+def _learn_job(job) -> ModuleResult:
+    spec, actions, seed, experience = job
+    q = _progress_queue
+
+    def progress(n):
+        if q is not None:
+            q.put((spec.name, n))
+
+    return learn_module(spec, actions, seed, experience, progress)
+
+
+def learn_all(specs: list[ModuleSpec], actions: ActionSet, seed: int, experience: int | None = None,
+              workers: int = 2, show_progress: bool = True) -> list[ModuleResult]:
+    """Learn every module in ``specs``, one module per worker process (``workers`` processes,
+    largest first), with a tqdm progress bar over decisions. Results in the order of ``specs``."""
+    import multiprocessing as mp
+    import queue as queue_mod
+
+    from tqdm import tqdm
+
+    jobs = [(s, actions, seed, experience) for s in specs]
+    total = sum(int(experience if experience is not None else s.experience) for s in specs)
+    order = sorted(range(len(jobs)), key=lambda i: -(experience or specs[i].experience))
+    bar = tqdm(total=total, unit="dec", desc="learning", disable=not show_progress, smoothing=0.1)
+    results: dict[str, ModuleResult] = {}
+    try:
+        if workers <= 1 or len(jobs) == 1:
+            for i in order:
+                spec = specs[i]
+                results[spec.name] = learn_module(spec, actions, seed, experience, bar.update)
+                bar.set_postfix_str(f"{spec.name} done")
+        else:
+            ctx = mp.get_context("spawn")
+            q = ctx.Queue()
+            with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(q,)) as pool:
+                pending = pool.imap_unordered(_learn_job, [jobs[i] for i in order])
+                remaining = len(jobs)
+                it = iter(pending)
+                while remaining:
+                    try:
+                        res = it.next(timeout=0.2)
+                        results[res.name] = res
+                        remaining -= 1
+                        bar.set_postfix_str(f"{res.name} done")
+                    except mp.TimeoutError:
+                        pass
+                    while True:
+                        try:
+                            _, n = q.get_nowait()
+                        except queue_mod.Empty:
+                            break
+                        bar.update(n)
+    finally:
+        bar.close()
+    return [results[s.name] for s in specs]
+
+
+def value_grid(spec: ModuleSpec, v: np.ndarray) -> np.ndarray:
+    """V reshaped onto the value-state variables' value indices (for plots): shape
+    (n_values of each variable)."""
+    return np.asarray(v).reshape([var.n_values for var in spec.variables])
+
+
+def nan_to_none(x: float):
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def plot_value_functions(modules, out_dir) -> list:
+    """One PNG heatmap of V per module over its value-state bins (matplotlib Agg): the
+    "mountain" of Fig. 3. Modules with one y variable: a strip over y (far -> near, then out of
+    sight); with (ball y, target y, theta): one panel per theta bin, ball y down, target y across.
+    Returns the paths written."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for spec in modules.specs:
+        grid = value_grid(spec, modules.value_table(spec.name))
+        vmax = max(float(np.max(grid)), 1e-9)
+        labels = [[f"{i}" for i in range(var.n_bins)] + ["out" if var.kind == "y" else "undef"] for var in spec.variables]
+        if grid.ndim == 1:
+            fig, ax = plt.subplots(figsize=(6, 1.8))
+            im = ax.imshow(grid[None, :], cmap="viridis", vmin=0, vmax=vmax, aspect="auto")
+            ax.set_xticks(range(grid.size), labels[0])
+            ax.set_yticks([])
+            ax.set_xlabel(f"{spec.variables[0].objects[0]} y bin (0 far ... {spec.variables[0].n_bins - 1} near)")
+            fig.colorbar(im, ax=ax)
+        else:
+            panels = grid.shape[-1] if grid.ndim == 3 else 1
+            fig, axes = plt.subplots(1, panels, figsize=(2.6 * panels, 3.0), squeeze=False)
+            for k in range(panels):
+                ax = axes[0, k]
+                im = ax.imshow(grid[..., k] if grid.ndim == 3 else grid, cmap="viridis", vmin=0, vmax=vmax)
+                ax.set_title(f"theta {labels[2][k]}" if grid.ndim == 3 else "", fontsize=8)
+                ax.set_xticks(range(grid.shape[1]), labels[1], fontsize=6)
+                ax.set_yticks(range(grid.shape[0]), labels[0], fontsize=6)
+                ax.set_xlabel(f"{spec.variables[1].objects[0]} y", fontsize=7)
+                if k == 0:
+                    ax.set_ylabel(f"{spec.variables[0].objects[0]} y", fontsize=7)
+            fig.colorbar(im, ax=axes.ravel().tolist())
+        fig.suptitle(f"{spec.name}: V over value states", fontsize=9)
+        path = out / f"{spec.name}.png"
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        paths.append(path)
+    return paths
