@@ -190,3 +190,72 @@ def test_perturb_drops_and_noise():
         perturb(f, -1.0, 0.0, rng)
     with pytest.raises(ValueError):
         perturb(f, 1.0, 1.5, rng)
+
+
+# -- intentbot calibrate-colors ----------------------------------------------------------------
+
+def _calibration_image(path) -> np.ndarray:
+    """A noisy grey frame with a dimmer-than-sim ball (real lighting), a red patch whose hues
+    straddle 0/179, and the other objects."""
+    rng = np.random.default_rng(11)
+    img = grey()
+    cv2.circle(img, (100, 120), 20, (0, 90, 200), -1)  # the ball under dimmer light
+    hsv = np.zeros((30, 40, 3), np.uint8)
+    hsv[..., 0] = rng.choice([176, 177, 178, 179, 0, 1, 2], size=(30, 40))
+    hsv[..., 1], hsv[..., 2] = 230, 190
+    img[150:180, 220:260] = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    cv2.rectangle(img, (10, 10), (40, 40), bgr_of("blue_goal"), -1)
+    cv2.rectangle(img, (260, 20), (300, 60), bgr_of("yellow_goal"), -1)
+    img = np.clip(img.astype(int) + rng.integers(-6, 7, size=img.shape), 0, 255).astype(np.uint8)
+    cv2.imwrite(str(path), img)
+    return img
+
+
+def test_calibrate_colors_proposes_a_box_that_admits_the_roi(tmp_path, capsys):
+    import json
+
+    from robot.cli import main
+    from robot.config import load_config
+
+    png = tmp_path / "shot.png"
+    img = _calibration_image(png)
+    assert main(["calibrate-colors", str(png), "--object", "ball", "--roi", "90,110,20,20", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    disc = np.zeros((H, W), np.uint8)
+    cv2.circle(disc, (100, 120), 20, 255, -1)
+    ball_outside_roi = int((disc > 0).sum()) - 400
+    # the rest of the ball and nothing else (the red patch, the goals, the carpet) is admitted
+    assert out["roi_admitted_fraction"] >= 0.98 and out["rest_admitted_pixels"] <= ball_outside_roi
+    assert out["rest_admitted_pixels"] >= 0.9 * ball_outside_roi
+    color = ColorSection(**out["color"])
+    assert color.h_min <= color.h_max and "[perception.colors.ball]" in out["toml"]
+    # the proposed box finds the ball, and only the ball
+    (d,) = ColorDetector({"ball": color}).detect(img, 0.0, 0).detections
+    assert abs(d.u - 100) < 0.5 and abs(d.v - 120) < 0.5
+
+    # red across the wrap; written into a config that stays valid
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text('[robot]\nid = "observer"\n\n[perception.colors.observer]\nh_min = 1\nh_max = 2\n\n[camera]\nfps = 30.0\n')
+    assert main(["calibrate-colors", str(png), "--object", "observer", "--roi", "225,155,30,20", "--write", str(cfg)]) == 0
+    text = capsys.readouterr().out
+    assert "wraps through red" in text and "[perception.colors.observer]" in text
+    loaded = load_config(cfg)
+    red = loaded.perception.colors["observer"]
+    assert red.h_min > red.h_max and red.h_min >= 170 and red.h_max <= 8
+    assert red.max_count == 4 and loaded.camera.fps == 30.0 and loaded.robot.id == "observer"
+    assert cfg.read_text().count("[perception.colors.observer]") == 1
+    dets = ColorDetector({"observer": red}).detect(img, 0.0, 0).detections
+    assert [d.bbox for d in dets] == [(220, 150, 40, 30)]
+
+
+def test_calibrate_colors_bad_input_is_a_clear_error(tmp_path, capsys):
+    from robot.cli import main
+
+    png = tmp_path / "shot.png"
+    _calibration_image(png)
+    assert main(["calibrate-colors", str(png), "--object", "ball", "--roi", "300,200,50,50"]) == 1
+    assert "outside" in capsys.readouterr().err
+    assert main(["calibrate-colors", str(png), "--object", "ball", "--roi", "1,2,3"]) == 1
+    assert "X,Y,W,H" in capsys.readouterr().err
+    assert main(["calibrate-colors", str(tmp_path / "none.png"), "--object", "ball", "--roi", "1,2,3,4"]) == 1
+    assert "cannot read" in capsys.readouterr().err
