@@ -148,11 +148,11 @@ def _rendered_detector(world, mount: CameraMount, intr: Intrinsics):
 
     cfg = load_config()
     cam = RenderedCamera(world, ROBOT, intr, mount)
-    detector = ColorDetector.from_config(cfg)
+    detector = ColorDetector(cfg.perception.colors)
 
     def detect():
-        frame = cam.read_latest()
-        return detector.detect(frame)
+        frame = cam.capture()  # render now: the trial loop is the camera's clock
+        return detector.detect(frame.image, frame.stamp, frame.seq)
 
     return detect
 

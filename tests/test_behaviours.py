@@ -1,0 +1,109 @@
+"""Behaviours driving the real PyBullet world: a handful of trials as a sanity check (the success
+rates over >= 100 trials are measured by `intentbot bench modules`, not here)."""
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+
+from inference.artifact import load_artifact
+from inference.smooth import SmoothController
+from robot.field import Pose2D, WorldLayout
+from robot.kinematics import Twist
+from sim_backend.behaviour_runner import run_trial
+from sim_backend.learning_env import task_outcome
+from sim_backend.state import WorldState
+from sim_backend.world import World
+
+MODULES = load_artifact()
+
+
+def layout(robot, ball):
+    lay = WorldLayout(ball=ball)
+    lay.performer, lay.observer = Pose2D(*robot), Pose2D(8.0, 8.0, 0.0)
+    return lay
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World(robots=("performer",))
+    yield w
+    w.close()
+
+
+@pytest.mark.timeout(40)
+@pytest.mark.parametrize("task,start,ball", [
+    ("GoToBall", (0.0, 0.0, math.pi / 2), (1.2, 0.6)),        # ball out of sight to the right
+    ("GoToYellow", (0.0, 0.5, math.pi), (-1.0, -1.0)),        # goal behind the robot
+    ("GoToBlue", (0.5, -0.5, 0.3), (1.0, 1.0)),
+])
+def test_learned_goto_modules_reach_their_goal(world, task, start, ball):
+    r = run_trial(task, "learned", MODULES, np.random.default_rng(0), world=world, layout=layout(start, ball))
+    assert r.success, (task, r.outcome, r.time_s)
+    up, steps = r.v_not_falling
+    assert up / steps > 0.8  # V rises (or holds) along the module's own successful run
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("task,start,ball", [
+    ("ShootYellow", (0.5, 0.8, -0.5), (1.6, 0.3)),
+    ("ShootBlue", (0.0, -0.6, 2.5), (-1.5, -0.3)),
+    ("PassToTeammate1", (0.0, 0.0, 2.2), (-0.5, 0.7)),
+    ("PassToTeammate2", (0.2, 0.0, -2.2), (-0.4, -0.6)),
+])
+def test_smooth_controllers_do_the_shoot_and_pass_tasks(world, task, start, ball):
+    r = run_trial(task, "smooth", MODULES, np.random.default_rng(0), world=world, layout=layout(start, ball))
+    assert r.success, (task, r.outcome, r.time_s)
+
+
+@pytest.mark.timeout(60)
+def test_learned_shoot_scores_from_a_start_behind_the_ball(world):
+    r = run_trial("ShootYellow", "learned", MODULES, np.random.default_rng(0), world=world,
+                  layout=layout((1.0, 0.2, 0.1), (1.6, 0.2)))
+    assert r.success, (r.outcome, r.time_s)
+
+
+@pytest.mark.timeout(10)
+def test_smooth_motion_is_acceleration_limited():
+    ctl = SmoothController("ShootBlue")
+    pose = Pose2D(1.0, 1.0, 0.0)
+    prev = Twist()
+    for k in range(10):
+        ws = WorldState(robots={"performer": pose}, ball=(0.0, 0.0), teammates={}, time=k / 30.0)
+        tw = ctl.command(ws, "performer")
+        assert math.hypot(tw.vx - prev.vx, tw.vy - prev.vy) <= 1.2 / 30.0 + 1e-9
+        prev = tw
+    with pytest.raises(ValueError):
+        SmoothController("Dance")
+
+
+@pytest.mark.timeout(10)
+def test_reward_events_judge_ground_truth():
+    spec = MODULES.spec("GoToBall")
+    at = WorldState(robots={"performer": Pose2D(0.0, 0.0, 0.0)}, ball=(0.33, 0.0), teammates={})
+    behind = WorldState(robots={"performer": Pose2D(0.0, 0.0, math.pi)}, ball=(0.33, 0.0), teammates={})
+    assert task_outcome(spec, at) == "success" and task_outcome(spec, behind) is None
+    shoot = MODULES.spec("ShootYellow")
+    wrong = WorldState(robots={"performer": Pose2D(0.0, 0.0, 0.0)}, ball=(-3.2, 0.0), teammates={})
+    assert task_outcome(shoot, wrong) == "failure"
+
+
+@pytest.mark.rendered
+@pytest.mark.timeout(60)
+def test_learned_goto_ball_through_the_rendered_camera(world):
+    r = run_trial("GoToBall", "learned", MODULES, np.random.default_rng(0), world=world, camera="rendered",
+                  layout=layout((0.0, 0.0, 0.0), (1.0, 0.3)), max_time=8.0)
+    assert r.success, (r.outcome, r.time_s)
+
+
+_HAVE_CAN_STACK = all(importlib.util.find_spec(m) is not None for m in
+                      ("sim_backend.sim_robot", "drivers.odrive.driver", "sim_backend.odrive_node"))
+
+
+@pytest.mark.rendered
+@pytest.mark.timeout(60)
+@pytest.mark.skipif(not _HAVE_CAN_STACK, reason="sim_backend.sim_robot (SimRobot) is not in the tree yet")
+def test_learned_goto_ball_end_to_end_through_can_and_rendered_camera(can_channel):
+    r = run_trial("GoToBall", "learned", MODULES, np.random.default_rng(0), camera="rendered", stack="can",
+                  layout=layout((0.0, 0.0, 0.0), (1.0, 0.2)), max_time=10.0, can_channel=can_channel)
+    assert r.success, (r.outcome, r.time_s)

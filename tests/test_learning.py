@@ -1,0 +1,78 @@
+"""The learner: planning on counted models (pure), the shipped value functions' mountain shape,
+and exact reproduction of a shipped module from its seed."""
+import numpy as np
+import pytest
+
+from inference.artifact import load_artifact
+from inference.learning import TransitionModel, evaluate_value_states, learn_module, value_grid
+from inference.modules import load_action_set, load_module_specs, spec_by_name
+from robot.cli import build_parser
+
+
+@pytest.mark.timeout(10)
+def test_value_iteration_on_a_counted_chain():
+    # States 0..4 in a row; action 0 steps right, action 1 stays; entering 4 pays 1 and ends.
+    m = TransitionModel(5, 2)
+    for _ in range(3):
+        for s in range(4):
+            m.add(s, 0, 1.0 if s == 3 else 0.0, s + 1, s == 3)
+            m.add(s, 1, 0.0, s, False)
+    q, policy, visits = m.solve(0.9)
+    assert list(policy[:4]) == [0, 0, 0, 0]
+    assert policy[4] == -1 and np.all(np.isnan(q[4]))
+    v = np.nanmax(q[:4], axis=1)
+    assert np.allclose(v, [0.9 ** 3, 0.9 ** 2, 0.9, 1.0])
+
+
+@pytest.mark.timeout(10)
+def test_policy_evaluation_on_value_states():
+    # 0 -> 1 always; 1 -> success half the time, else stays; 2 never visited.
+    counts = np.zeros((3, 5), dtype=int)
+    counts[0, 1] = 10
+    counts[1, 1] = 5
+    counts[1, 3] = 5
+    v = evaluate_value_states(counts, 1.0, 0.9)
+    v1 = 0.5 / (1 - 0.9 * 0.5)
+    assert v == pytest.approx([0.9 * v1, v1, 0.0])
+
+
+@pytest.mark.timeout(10)
+def test_shipped_values_are_a_mountain_highest_at_the_goal():
+    m = load_artifact()
+    for name in ("GoToBall", "GoToYellow", "GoToBlue"):
+        v = m.value_table(name)
+        # bins 0 (far) .. 5 (near), 6 out of sight
+        assert v[5] == max(v), name
+        assert v[5] > v[3] > v[0], name
+    for name in ("ShootYellow", "ShootBlue", "PassToTeammate1", "PassToTeammate2"):
+        spec = m.spec(name)
+        g = value_grid(spec, m.value_table(name))
+        visits = value_grid(spec, m.value_visits(name))
+        # Ball near and lined up with the target (theta centre bin 2): more value than the ball far.
+        near_ball = g[5, :6, 2][visits[5, :6, 2] > 20]
+        far_ball = g[0, :6, 2][visits[0, :6, 2] > 20]
+        if near_ball.size and far_ball.size:
+            assert near_ball.max() > far_ball.max(), name
+        top = np.unravel_index(np.argmax(g), g.shape)
+        assert top[0] >= 4, f"{name}: V peaks with the ball far away {top}"
+
+
+@pytest.mark.timeout(100)
+def test_relearning_from_the_shipped_seed_reproduces_it_exactly():
+    shipped = load_artifact()
+    spec = spec_by_name(load_module_specs(), "GoToBall")
+    r = learn_module(spec, load_action_set(), shipped.meta["seed"], shipped.meta["experience"]["GoToBall"])
+    assert np.array_equal(r.policy, shipped.policy_table("GoToBall"))
+    assert np.array_equal(r.value_counts, shipped.value_counts("GoToBall"))
+    assert np.allclose(r.v, shipped.value_table("GoToBall"), rtol=0, atol=1e-12)
+
+
+@pytest.mark.timeout(10)
+def test_learn_and_bench_commands_have_help(capsys):
+    parser = build_parser()
+    for argv in (["learn", "--help"], ["bench", "modules", "--help"]):
+        with pytest.raises(SystemExit) as e:
+            parser.parse_args(argv)
+        assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "--experience" in out and "--trials" in out and "--plot" in out

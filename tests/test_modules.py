@@ -1,0 +1,192 @@
+"""Module definitions and state quantisation (pure), and the artifact's refusal of bad input."""
+import json
+import math
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from inference.artifact import FORMAT_VERSION, SHIPPED_PATH, ArtifactError, load_artifact
+from inference.modules import (MODULE_NAMES, ModuleSpecError, StateVariable, decode, encode, load_action_set,
+                               load_module_specs, policy_state, spec_by_name, value_state)
+from inference.view import ObjectView, SelfView
+from robot.camera_model import CameraMount, Intrinsics, floor_row
+from robot.observation import Visibility
+
+pytestmark = pytest.mark.timeout(30)
+
+SPECS = load_module_specs()
+
+
+def ov(y, az, vis=Visibility.FULL):
+    return ObjectView(y=y, azimuth=az, visibility=vis)
+
+
+def test_the_seven_modules_of_table1_in_order():
+    assert tuple(s.name for s in SPECS) == MODULE_NAMES
+    for s in SPECS[:3]:
+        assert [v.kind for v in s.variables] == ["y"]
+        assert s.variables[0].n_bins == 6
+    for s in SPECS[3:]:
+        assert [v.kind for v in s.variables] == ["y", "y", "theta"]
+        assert s.variables[2].n_bins == 5 and s.variables[0].n_bins == 6
+        assert s.n_states == 7 * 7 * 6
+
+
+def test_y_edges_are_the_documented_distances():
+    rows = [floor_row(d, CameraMount(), Intrinsics()) for d in (2.4, 1.5, 1.0, 0.7, 0.45)]
+    assert SPECS[0].variables[0].edges == pytest.approx(rows, abs=0.1)
+
+
+def test_value_state_uses_only_table1_variables():
+    spec = spec_by_name(SPECS, "ShootYellow")
+    base = {"ball": ov(200.0, 0.05), "yellow_goal": ov(80.0, 0.1)}
+    s = value_state(spec, SelfView(base))
+    # Shifting both objects' azimuths by the same angle (the robot turned a little) keeps y and
+    # theta, so the value state; the policy state (which knows the ball's bearing) may change.
+    shifted = {"ball": ov(200.0, 0.25), "yellow_goal": ov(80.0, 0.3)}
+    assert value_state(spec, SelfView(shifted)) == s
+    assert policy_state(spec, SelfView(shifted)) != policy_state(spec, SelfView(base))
+
+
+def test_out_of_sight_states_fig13():
+    spec = spec_by_name(SPECS, "ShootBlue")
+    ball_only = SelfView({"ball": ov(150.0, 0.0)})
+    yb, yt, th = decode(spec.variables, value_state(spec, ball_only))
+    assert yt == spec.variables[1].out_value and th == spec.variables[2].out_value
+    assert yb == 3  # 150 px: between 0.7 and 1.0 m
+    nothing = decode(spec.variables, value_state(spec, SelfView({})))
+    assert nothing == (6, 6, 5)
+
+
+def test_nearer_is_a_higher_bin():
+    spec = SPECS[0]
+    ys = [value_state(spec, SelfView({"ball": ov(y, 0.0)})) for y in (30, 70, 100, 130, 180, 239)]
+    assert ys == sorted(ys) and len(set(ys)) == 6
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0, 239), st.floats(-0.6, 0.6), st.floats(0, 239), st.floats(-0.6, 0.6), st.booleans(), st.booleans())
+def test_states_always_in_range_and_decode_roundtrip(yb, ab, yt, at, bin_, tin):
+    objs = {}
+    if bin_:
+        objs["ball"] = ov(yb, ab)
+    if tin:
+        objs["teammate1"] = ov(yt, at)
+    view = SelfView(objs)
+    for spec in SPECS:
+        s = value_state(spec, view)
+        assert 0 <= s < spec.n_states
+        assert encode(spec.variables, decode(spec.variables, s)) == s
+        assert 0 <= policy_state(spec, view) < spec.n_policy_states
+
+
+def test_nan_and_missing_fields_are_out_of_sight_not_a_crash():
+    spec = spec_by_name(SPECS, "PassToTeammate1")
+    view = SelfView({"ball": ov(float("nan"), 0.0), "teammate1": ObjectView(y=100.0, azimuth=None, visibility=Visibility.FULL)})
+    yb, yt, th = decode(spec.variables, value_state(spec, view))
+    assert yb == spec.variables[0].out_value and th == spec.variables[2].out_value
+
+
+def _write_toml(tmp_path, text):
+    src = (SHIPPED_PATH.parent.parent / "modules.toml").read_text()
+    p = tmp_path / "modules.toml"
+    p.write_text(text(src))
+    return p
+
+
+def test_bad_module_definitions_are_refused_with_the_key(tmp_path):
+    p = _write_toml(tmp_path, lambda s: s.replace("discount = 0.9\n", "discount = 1.5\n", 1))
+    with pytest.raises(ModuleSpecError, match="GoToBall.discount"):
+        load_module_specs(p)
+    p = _write_toml(tmp_path, lambda s: s.replace('kind = "y", objects = ["ball"], edges = "y" }]\npolicy', 'kind = "z", objects = ["ball"], edges = "y" }]\npolicy', 1))
+    with pytest.raises(ModuleSpecError, match="kind"):
+        load_module_specs(p)
+    p = _write_toml(tmp_path, lambda s: s.replace("y = [62.1, 86.1, 116.1, 151.4, 208.9]", "y = [62.1, 50.0, 116.1]"))
+    with pytest.raises(ModuleSpecError, match="ascending"):
+        load_module_specs(p)
+
+
+def test_an_eighth_module_needs_no_code(tmp_path):
+    extra = ('\n[[module]]\nname = "GoToTeammate1"\ndiscount = 0.9\nreward = { event = "at_goal", target = "yellow_goal" }\n'
+             'variables = [{ kind = "y", objects = ["teammate1"], edges = "y" }]\n')
+    p = _write_toml(tmp_path, lambda s: s + extra)
+    specs = load_module_specs(p)
+    assert specs[-1].name == "GoToTeammate1" and specs[-1].n_states == 7
+    assert value_state(specs[-1], SelfView({"teammate1": ov(239.0, 0.0)})) == 5
+
+
+# --- the artifact: refused when missing, damaged or mismatched ---------------------------------
+
+def test_shipped_artifact_loads_and_is_small():
+    m = load_artifact()
+    assert m.names == list(MODULE_NAMES)
+    assert SHIPPED_PATH.stat().st_size < 2_000_000
+    for name in m.names:
+        spec = m.spec(name)
+        assert m.value_table(name).shape == (spec.n_states,)
+        p = m.transition_matrix(name)
+        assert p.shape == (spec.n_states, spec.n_states)
+        assert np.allclose(p.sum(axis=1), 1.0)
+    assert m.meta["seed"] == 1 and m.meta["format_version"] == FORMAT_VERSION
+
+
+def test_missing_artifact_refused(tmp_path):
+    with pytest.raises(ArtifactError, match="missing"):
+        load_artifact(tmp_path / "nope.npz")
+
+
+def test_truncated_artifact_refused(tmp_path):
+    data = SHIPPED_PATH.read_bytes()
+    p = tmp_path / "cut.npz"
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ArtifactError, match="unreadable or truncated"):
+        load_artifact(p)
+    p.write_bytes(b"not a zip at all")
+    with pytest.raises(ArtifactError):
+        load_artifact(p)
+
+
+def _rewrite(tmp_path, change_meta=None, drop=None):
+    with np.load(SHIPPED_PATH) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    if change_meta:
+        change_meta(meta)
+    arrays["meta"] = np.array(json.dumps(meta))
+    if drop:
+        arrays.pop(drop)
+    p = tmp_path / "changed.npz"
+    np.savez(p, **arrays)
+    return p
+
+
+def test_other_version_refused(tmp_path):
+    p = _rewrite(tmp_path, lambda m: m.update(format_version=FORMAT_VERSION + 1))
+    with pytest.raises(ArtifactError, match="format version"):
+        load_artifact(p)
+
+
+def test_other_bins_refused(tmp_path):
+    def change(m):
+        m["modules"][0]["variables"][0]["edges"][0] = 70.0
+    with pytest.raises(ArtifactError, match="GoToBall.*variables"):
+        load_artifact(_rewrite(tmp_path, change))
+
+
+def test_other_module_set_refused(tmp_path):
+    with pytest.raises(ArtifactError, match="module set"):
+        load_artifact(_rewrite(tmp_path, lambda m: m["modules"].pop()))
+
+
+def test_missing_array_refused(tmp_path):
+    with pytest.raises(ArtifactError, match="GoToBlue/v missing"):
+        load_artifact(_rewrite(tmp_path, drop="GoToBlue/v"))
+
+
+def test_artifact_against_other_toml_refused(tmp_path):
+    p = _write_toml(tmp_path, lambda s: s.replace("theta = [-0.35, -0.10, 0.10, 0.35]", "theta = [-0.4, -0.10, 0.10, 0.4]"))
+    with pytest.raises(ArtifactError, match="ShootYellow"):
+        load_artifact(None, p)
