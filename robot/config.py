@@ -80,6 +80,7 @@ class MotorsSection:
     arm_timeout_s: float = _f(2.0, min=0.05, max=30.0, doc="time a node gets to confirm closed loop")
     input_mode: str = _f("vel_ramp", choices=("passthrough", "vel_ramp"), doc="ODrive input mode")
     direction: list[int] = _f(factory=lambda: [1, 1, 1], doc="+1/-1 per wheel: motor sign vs. kinematic drive direction")
+    realtime_priority: int = _f(0, min=0, max=99, doc="control thread SCHED_FIFO priority (1..99, needs CAP_SYS_NICE); 0 = normal scheduling")
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,8 @@ class ODriveWheelMotors:
     def __init__(self, bus: can.BusABC, node_ids: Sequence[int], *, directions: Sequence[int] | None = None,
                  control_rate_hz: float = 100.0, heartbeat_period_s: float = 0.1, miss_periods: int = 3,
                  input_mode: str = "vel_ramp", clock=None, max_wheel_speed: float = float("inf"),
-                 arm_timeout_s: float = 2.0, on_fault: Callable[[int | None, str], None] | None = None):
+                 arm_timeout_s: float = 2.0, on_fault: Callable[[int | None, str], None] | None = None,
+                 realtime_priority: int | None = None):
         ids = [int(n) for n in node_ids]
         if not ids or len(set(ids)) != len(ids) or not all(0 <= n <= p.MAX_NODE_ID for n in ids):
             raise ValueError(f"node ids must be distinct, in 0..{p.MAX_NODE_ID}, got {list(node_ids)}")
@@ -95,6 +96,7 @@ class ODriveWheelMotors:
         self.max_wheel_speed = float(max_wheel_speed)
         self.arm_timeout_s = arm_timeout_s
         self.on_fault = on_fault
+        self.realtime_priority = realtime_priority
 
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -119,7 +121,8 @@ class ODriveWheelMotors:
         kwargs = dict(directions=m.direction, control_rate_hz=m.control_rate_hz,
                       heartbeat_period_s=m.heartbeat_period_s, miss_periods=m.heartbeat_miss_periods,
                       input_mode=m.input_mode, max_wheel_speed=cfg.base.max_wheel_speed,
-                      arm_timeout_s=m.arm_timeout_s)
+                      arm_timeout_s=m.arm_timeout_s,
+                      realtime_priority=getattr(m, "realtime_priority", 0) or None)
         kwargs.update(overrides)
         return cls(bus, m.node_ids, **kwargs)
 
@@ -307,7 +310,21 @@ class ODriveWheelMotors:
 
     # --- control thread -----------------------------------------------------------------------
 
+    def _make_realtime(self) -> None:
+        """SCHED_FIFO for the calling driver thread (Linux, needs CAP_SYS_NICE), as ros2_control
+        does for its loop: on a loaded machine the OS scheduler, not Python, is the jitter's main
+        source. Both driver threads get it, since either may hold the GIL the other waits for."""
+        import os
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(self.realtime_priority)))
+            log.info("%s runs SCHED_FIFO priority %d", threading.current_thread().name, self.realtime_priority)
+        except (AttributeError, OSError, ValueError) as exc:
+            log.warning("cannot give the driver threads real-time priority %s: %s", self.realtime_priority, exc)
+
     def _control_loop(self) -> None:
+        if self.realtime_priority is not None:
+            self._make_realtime()
         t0 = time.monotonic()
         k = 0
         while not self._stop.is_set():
@@ -367,6 +384,8 @@ class ODriveWheelMotors:
     # --- receive thread -----------------------------------------------------------------------
 
     def _rx_loop(self) -> None:
+        if self.realtime_priority is not None:
+            self._make_realtime()  # same priority: a preempted receive thread holding the GIL would stall the loop
         while not self._stop.is_set():
             try:
                 msg = self.bus.recv(timeout=0.05)
