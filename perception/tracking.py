@@ -107,13 +107,6 @@ class _TrackState:
     misses: int = 0
     status: TrackStatus = TrackStatus.TENTATIVE
 
-    def innovation(self, z: np.ndarray, r: np.ndarray) -> tuple[float, float]:
-        """(Mahalanobis d^2, ln det S) of measurement z against the prediction."""
-        s = _H @ self.kf.P @ _H.T + r
-        y = z - self.kf.x[:3, 0]
-        sign, logdet = np.linalg.slogdet(s)
-        return float(y @ np.linalg.solve(s, y)), float(logdet)
-
 
 @dataclass
 class TrackerCounters:
@@ -230,13 +223,19 @@ class ObjectTracker:
         noise worse than ``meas_sigma_px`` does not split one object into two tracks."""
         if not tracks:
             return [], list(range(len(dets)))
-        d2 = np.empty((len(tracks), len(dets)))
-        nll = np.empty_like(d2)
-        zs = [measurement(d) for d in dets]
-        for i, t in enumerate(tracks):
-            for j, z in enumerate(zs):
-                d2[i, j], logdet = t.innovation(z, self._r)
-                nll[i, j] = d2[i, j] + logdet
+        if len(tracks) == 1 and len(dets) == 1:
+            # the common case (one ball, one goal): both passes reduce to the loose gate
+            t, d = tracks[0], dets[0]
+            y = np.array([d.u, d.v, d.bottom]) - t.kf.x[:3, 0]
+            d2_single = float(y @ np.linalg.solve(t.kf.P[:3, :3] + self._r, y))
+            return ([(0, 0)], []) if d2_single <= self.params.loose_gate_chi2 else ([], [0])
+        # one batched inverse per class: S = H P H^T + R is the position block of P plus R
+        s = np.stack([t.kf.P[:3, :3] for t in tracks]) + self._r
+        s_inv = np.linalg.inv(s)
+        logdet = np.linalg.slogdet(s)[1]
+        y = np.array([[d.u, d.v, d.bottom] for d in dets])[None, :, :] - np.stack([t.kf.x[:3, 0] for t in tracks])[:, None, :]
+        d2 = np.einsum("nmi,nij,nmj->nm", y, s_inv, y)
+        nll = d2 + logdet[:, None]
         pairs: list[tuple[int, int]] = []
         free_t, free_d = list(range(len(tracks))), list(range(len(dets)))
         for gate in (self.params.gate_chi2, self.params.loose_gate_chi2):
@@ -247,8 +246,9 @@ class ObjectTracker:
             rows, cols = linear_sum_assignment(cost)
             new = [(free_t[i], free_d[j]) for i, j in zip(rows, cols) if cost[i, j] < _BIG]
             pairs += new
-            free_t = [i for i in free_t if i not in {p[0] for p in new}]
-            free_d = [j for j in free_d if j not in {p[1] for p in new}]
+            used_t, used_d = {i for i, _ in new}, {j for _, j in new}
+            free_t = [i for i in free_t if i not in used_t]
+            free_d = [j for j in free_d if j not in used_d]
         return pairs, free_d
 
     def _correct(self, t: _TrackState, d: Detection, stamp: float) -> None:
