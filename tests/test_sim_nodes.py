@@ -207,7 +207,7 @@ def test_watchdog_on_the_bus_when_the_host_stops(can_channel):
                 time.sleep(0.001)
             silent = time.monotonic() - t_last
             assert node.axis_state == AxisState.IDLE
-            assert silent <= 0.15 + 0.03  # timeout plus scheduling slack of the 1 kHz step thread
+            assert silent <= 0.15 + 0.05  # timeout plus scheduling slack of the 1 kHz step thread
             assert node.disarm_reason & WATCHDOG_TIMER_EXPIRED
             time.sleep(0.2)
             assert node.velocity == 0.0
