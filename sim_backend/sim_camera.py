@@ -113,7 +113,7 @@ class _SimCameraBase:
         with self._lock:
             frame = self._latest
         if self._thread is None:  # on demand: expose again once a frame period has passed
-            if frame is None or self.clock.now() - frame.stamp >= self.period:
+            if frame is None or self.clock.now() - frame.stamp >= self.period - 1e-9:
                 frame = self.capture()
         if frame is None:
             raise CameraError("no frame captured yet")
