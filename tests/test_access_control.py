@@ -1,0 +1,163 @@
+"""The shipped zenoh access-control configs (deploy/zenoh/) on loopback, with real sessions:
+a viewer's command is dropped, an operator's is delivered, a wrong password cannot open a
+session, and the mTLS variant identifies peers by their certificate's common name."""
+import json
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+pytestmark = pytest.mark.timeout(40)
+DEPLOY = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"
+CMD = "intentbot/observer/cmd/twist"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def load(name: str, **overrides) -> "zenoh.Config":
+    """A shipped config with test endpoints/paths put over it. Each file already disables
+    multicast and gossip scouting; the asserts below make sure it stays so."""
+    text = (DEPLOY / name).read_text()
+    cfg = zenoh.Config.from_json5(text)
+    for key, value in overrides.items():
+        cfg.insert_json5(key, json.dumps(value))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("listen/endpoints")) is not None
+    return cfg
+
+
+def test_shipped_configs_never_scout_and_name_endpoints():
+    for path in DEPLOY.glob("*.json5"):
+        cfg = zenoh.Config.from_json5(path.read_text())
+        assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False, path.name
+        assert json.loads(cfg.get_json("scouting/gossip/enabled")) is False, path.name
+        for ep in json.loads(cfg.get_json("listen/endpoints")) + json.loads(cfg.get_json("connect/endpoints")):
+            assert "127.0.0.1" in ep, (path.name, ep)
+
+
+class Robot:
+    """The robot's session with a subscriber on everything it would act on."""
+
+    def __init__(self, cfg):
+        self.session = zenoh.open(cfg)
+        self.got: list[tuple[str, str]] = []
+        self._sub = self.session.declare_subscriber(
+            "intentbot/**", lambda s: self.got.append((str(s.key_expr), s.payload.to_string())))
+
+    def keys_from(self, who: str) -> list[str]:
+        return [k for k, p in self.got if p == who]
+
+    def close(self):
+        self.session.close()
+
+
+def wait_for(pred, timeout=3.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+@pytest.fixture
+def usrpwd_robot():
+    port = free_port()
+    robot = Robot(load("robot-acl.json5", **{
+        "listen/endpoints": [f"tcp/127.0.0.1:{port}"],
+        "transport/auth/usrpwd/dictionary_file": str(DEPLOY / "credentials.example.txt")}))
+    yield robot, port
+    robot.close()
+
+
+def client(name: str, port: int, scheme: str = "tcp", **overrides):
+    return zenoh.open(load(name, **{"connect/endpoints": [f"{scheme}/127.0.0.1:{port}"], **overrides}))
+
+
+def exercise(robot, viewer, operator):
+    time.sleep(0.3)  # let the declarations propagate
+    viewer.put(CMD, "viewer")
+    viewer.put("intentbot/observer/perception/tracks", "viewer")  # a viewer cannot spoof telemetry either
+    operator.put(CMD, "operator")
+    assert wait_for(lambda: robot.keys_from("operator"))
+    time.sleep(0.2)  # a viewer's put, if it were let through, would have arrived by now as well
+    assert robot.keys_from("operator") == [CMD]
+    assert robot.keys_from("viewer") == []
+    # the viewer still reads what the robot publishes
+    seen = []
+    sub = viewer.declare_subscriber("intentbot/observer/health", lambda s: seen.append(s.payload.to_string()))
+    time.sleep(0.3)
+    robot.session.put("intentbot/observer/health", "ok")
+    assert wait_for(lambda: seen == ["ok"])
+    sub.undeclare()
+
+
+def test_usrpwd_viewer_dropped_operator_applied(usrpwd_robot):
+    robot, port = usrpwd_robot
+    viewer = client("viewer.json5", port)
+    operator = client("operator.json5", port)
+    try:
+        exercise(robot, viewer, operator)
+    finally:
+        viewer.close()
+        operator.close()
+
+
+def test_usrpwd_wrong_password_is_refused(usrpwd_robot):
+    robot, port = usrpwd_robot
+    with pytest.raises(zenoh.ZError):
+        client("operator.json5", port, **{"transport/auth/usrpwd/password": "guess"})
+    with pytest.raises(zenoh.ZError):  # no credentials at all
+        zenoh.open(load("operator.json5", **{"connect/endpoints": [f"tcp/127.0.0.1:{port}"],
+                                              "transport/auth": {}}))
+    assert robot.got == []
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("certs")
+    subprocess.run(["sh", str(DEPLOY / "make_test_certs.sh"), str(out)], check=True, capture_output=True)
+    return out
+
+
+def tls(certs, who: str, listen: bool = False) -> dict:
+    o = {"transport/link/tls/root_ca_certificate": str(certs / "ca.pem"),
+         "transport/link/tls/connect_certificate": str(certs / f"{who}.pem"),
+         "transport/link/tls/connect_private_key": str(certs / f"{who}.key")}
+    if listen:
+        o["transport/link/tls/listen_certificate"] = str(certs / f"{who}.pem")
+        o["transport/link/tls/listen_private_key"] = str(certs / f"{who}.key")
+    return o
+
+
+def test_mtls_identity_by_common_name(certs):
+    port = free_port()
+    robot = Robot(load("robot-mtls.json5", **{"listen/endpoints": [f"tls/127.0.0.1:{port}"]},
+                       **tls(certs, "robot", listen=True)))
+    try:
+        viewer = client("viewer-mtls.json5", port, "tls", **tls(certs, "viewer"))
+        operator = client("operator-mtls.json5", port, "tls", **tls(certs, "operator"))
+        try:
+            exercise(robot, viewer, operator)
+        finally:
+            viewer.close()
+            operator.close()
+        # a certificate from another CA is refused at the link
+        other = certs / "other"
+        subprocess.run(["sh", str(DEPLOY / "make_test_certs.sh"), str(other)], check=True, capture_output=True)
+        stranger = tls(other, "operator")
+        stranger["transport/link/tls/root_ca_certificate"] = str(certs / "ca.pem")
+        with pytest.raises(zenoh.ZError):
+            client("operator-mtls.json5", port, "tls", **stranger)
+    finally:
+        robot.close()
