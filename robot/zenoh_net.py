@@ -235,10 +235,11 @@ class Publisher:
 
     def put(self, msg: Any, *, sent: float | None = None) -> bytes:
         """Encode ``msg`` (a :mod:`robot.wire` message of this topic's schema) with this
-        publisher's robot id and publish it; returns the payload."""
+        publisher's robot id and publish it; returns the payload. ``sent`` is stamped now
+        (time.time()) whatever ``msg.sent`` says, unless given (replay at recorded times)."""
         if wire.schema_of(self.schema).cls is not type(msg):
             raise TypeError(f"{self.key} carries {self.schema}, not {type(msg).__name__}")
-        payload = wire.encode(msg, sent=sent, robot_id=self.robot_id)
+        payload = wire.encode(msg, sent=time.time() if sent is None else sent, robot_id=self.robot_id)
         self._pub.put(payload)
         self.sent += 1
         return payload
