@@ -247,23 +247,30 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
         umin[border], umax[border], vmin[border], vmax[border] = pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1)
         for k, i in enumerate(border):
             polys[int(i)] = (pu[k], pv[k])
-    seen = usable & (inside | np.isin(np.arange(len(names)), border)) & (area >= min_area_px)
+    in_view = inside.copy()
+    in_view[border] = True
+    seen = usable & in_view & (area >= min_area_px)
     left, right, top, bottom = np.ceil(umin), np.floor(umax), np.ceil(vmin), np.floor(vmax)
     seen &= (right >= left) & (bottom >= top) & np.isfinite(area)
     # --- occlusion, nearest first
-    dist = np.linalg.norm(np.asarray(refs) - eye, axis=1)
+    ex, ey, ez = (float(c) for c in eye)
+    order = sorted(range(len(names)), key=lambda i: (refs[i][0] - ex) ** 2 + (refs[i][1] - ey) ** 2 + (refs[i][2] - ez) ** 2)
+    seen_l, inside_l, cut_l = seen.tolist(), inside.tolist(), cut.tolist()
+    box = np.stack([umin, umax, vmin, vmax, left, right, top, bottom, area, cu, cv], axis=1).tolist()
     kept: list[int] = []
     out: list[tuple[int, Detection]] = []
-    for i in map(int, np.argsort(dist)):
-        if not seen[i]:
+    for i in order:
+        if not seen_l[i]:
             continue
-        vis = Visibility.FULL if (inside[i] and not cut[i]) else Visibility.PARTIAL
+        vis = Visibility.FULL if (inside_l[i] and not cut_l[i]) else Visibility.PARTIAL
         hidden = False
+        bi = box[i]
         for j in kept:
-            if umax[i] < umin[j] or umin[i] > umax[j] or vmax[i] < vmin[j] or vmin[i] > vmax[j]:
+            bj = box[j]
+            if bi[1] < bj[0] or bi[0] > bj[1] or bi[3] < bj[2] or bi[2] > bj[3]:
                 continue  # bboxes apart
             vis = Visibility.PARTIAL
-            if umin[i] >= umin[j] and umax[i] <= umax[j] and vmin[i] >= vmin[j] and vmax[i] <= vmax[j]:
+            if bi[0] >= bj[0] and bi[1] <= bj[1] and bi[2] >= bj[2] and bi[3] <= bj[3]:
                 pu, pv = polys.get(i, (hu[i], hv[i]))
                 if _inside_convex(hu[j], hv[j], pu, pv):
                     hidden = True
@@ -271,9 +278,8 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
         if hidden:
             continue
         kept.append(i)
-        l, t, r, b = int(left[i]), int(top[i]), int(right[i]), int(bottom[i])
-        out.append((i, Detection(names[i], float(cu[i]), float(cv[i]), float(b), (l, t, r - l + 1, b - t + 1),
-                                 float(area[i]), vis)))
+        l, r, t, b = int(bi[4]), int(bi[5]), int(bi[6]), int(bi[7])
+        out.append((i, Detection(names[i], bi[9], bi[10], float(b), (l, t, r - l + 1, b - t + 1), bi[8], vis)))
     out.sort(key=lambda d: d[0])  # stable order: ball, goals, teammates, robots
     return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, tuple(d for _, d in out))
 
