@@ -65,16 +65,23 @@ class KeyStats:
         self.times: collections.deque = collections.deque()
         self.latencies: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
         self.count = 0
+        self.first: float | None = None
 
     def add(self, received: float, latency: float) -> None:
         self.count += 1
+        if self.first is None:
+            self.first = received
         self.times.append(received)
         self.latencies.append(latency)
 
     def rate(self, now: float) -> float:
         while self.times and self.times[0] < now - RATE_WINDOW_S:
             self.times.popleft()
-        return len(self.times) / RATE_WINDOW_S
+        if self.first is None:
+            return 0.0
+        # A key seen for less than the window is rated over the time it has existed (at least 1 s).
+        span = min(RATE_WINDOW_S, max(1.0, now - self.first))
+        return len(self.times) / span
 
     def latency_ms(self) -> tuple[float | None, float | None]:
         if not self.latencies:
@@ -151,6 +158,8 @@ def render(state: MonitorState, now: float):
     from rich.console import Group
     from rich.table import Table
 
+    from robot import zenoh_net
+
     parts = []
     s = state.summary(now)
     robots = Table(title="robots", expand=False)
@@ -195,14 +204,14 @@ def render(state: MonitorState, now: float):
             t.add_row(name, c.state.value, counters or "-", c.last_error or "-")
         parts.append(t)
 
-    keys = Table(title="keys")
+    keys = Table(title="keys (intentbot/...)")
     for c in ("key", "msgs", "rate Hz", "latency p50 ms", "p99 ms", "dropped"):
         keys.add_column(c, justify="right" if c != "key" else "left")
     all_keys = sorted(set(s["keys"]) | set(s["dropped"]))
     for k in all_keys:
         st = s["keys"].get(k, {})
         d = s["dropped"].get(k, {})
-        keys.add_row(k, str(st.get("count", 0)), _fmt(st.get("rate_hz"), ".1f"), _fmt(st.get("latency_ms_p50")),
+        keys.add_row(k.removeprefix(zenoh_net.ROOT + "/"), str(st.get("count", 0)), _fmt(st.get("rate_hz"), ".1f"), _fmt(st.get("latency_ms_p50")),
                      _fmt(st.get("latency_ms_p99")), ", ".join(f"{r}={n}" for r, n in d.items()) or "-")
     parts.append(keys)
     return Group(*parts)
