@@ -9,11 +9,11 @@ State estimation (Figs. 20, 21):
   performer's centre is taken one body radius beyond its contact point along the viewing ray.
 - **y in the performer's image**: the floor distance performer -> object through the observer's
   own camera model (:func:`robot.camera_model.floor_row`), as in Fig. 20.
-- **Heading and the potential image plane for x** (Fig. 21): the performer's heading is the
-  direction of its motion over the floor, measured relative to the static landmarks (goals,
-  teammates) so the observer's own turning cancels; held while it is still; before it moves it
-  is assumed to face the ball (the same prior as the proposed method, so neither method gets an
-  advantage). Each object's bearing from that heading places it on a virtual image plane in front
+- **Heading and the potential image plane for x** (Fig. 21): the paper assumes the observer's
+  vision gives the performer's direction. Here the same rule as the proposed method's, so neither
+  gets an advantage: it faces the ball while the ball is seen (smoothed), else the direction of
+  its motion over the floor relative to the static landmarks (goals, teammates, so
+  the observer's own turning cancels), held while it is still. Each object's bearing from that heading places it on a virtual image plane in front
   of the performer: within half the field of view it is seen (its azimuth), beyond it is lost on
   that side.
 - The resulting :class:`~inference.view.SelfView` gives every module's value state through the
@@ -69,6 +69,7 @@ class CoordinateTransformEstimator:
         self._prev: dict[str, tuple[float, float]] = {}
         self._prev_stamp: float | None = None
         self._side: dict[str, int] = {}
+        self._radius = {"ball": field.ball_radius, "teammate1": field.teammate_radius, "teammate2": field.teammate_radius}
 
     def estimate(self, frame: TrackFrame, perf: Track) -> SelfView | None:
         p = floor_position(perf, self.mount, self.intr)
@@ -86,8 +87,18 @@ class CoordinateTransformEstimator:
             t = min(ts, key=lambda t: (t.since_seen_s, -t.width * t.height))
             q = floor_position(t, self.mount, self.intr)
             if q is not None:
+                rq, ro = math.hypot(*q), self._radius.get(name, 0.0)
+                if rq > 1e-6:
+                    q = (q[0] * (rq + ro) / rq, q[1] * (rq + ro) / rq)
                 rel[name] = (q[0] - p[0], q[1] - p[1])
+        dt = None if self._prev_stamp is None else frame.stamp - self._prev_stamp
         self._update_heading(frame.stamp, rel)
+        if BALL in rel:
+            want = math.atan2(rel[BALL][1], rel[BALL][0])
+            if dt is None or not 0.0 < dt < 0.5:
+                self.heading = want
+            else:
+                self.heading = wrap(self.heading + min(1.0, dt / self.heading_tau_s) * wrap(want - self.heading))
         half = self.hfov / 2.0
         objects = {}
         for name, (dx, dy) in rel.items():
@@ -97,7 +108,7 @@ class CoordinateTransformEstimator:
                 objects[name] = ObjectView(side=self._side[name])
                 continue
             self._side[name] = 1 if az > 0 else -1
-            y = floor_row(max(math.hypot(dx, dy), 1e-3), self.mount, self.intr)
+            y = floor_row(max(math.hypot(dx, dy) - self._radius.get(name, 0.0), 1e-3), self.mount, self.intr)
             vis = Visibility.FULL
             if not math.isfinite(y) or y > self.intr.height - 1:
                 y, vis = float(self.intr.height - 1), Visibility.PARTIAL
@@ -122,7 +133,7 @@ class CoordinateTransformEstimator:
         vy = sum(m[1] for m in moves) / len(moves)
         a = min(1.0, dt / self.heading_tau_s)
         self._vel = (self._vel[0] + a * (vx - self._vel[0]), self._vel[1] + a * (vy - self._vel[1]))
-        if math.hypot(*self._vel) >= self.min_speed:
+        if math.hypot(*self._vel) >= self.min_speed and BALL not in rel:
             self.heading = math.atan2(self._vel[1], self._vel[0])
 
 

@@ -21,15 +21,18 @@ positions:
   last row and marked PARTIAL.
 - **Angle between objects around the performer** (Fig. 15): the directions performer -> object in
   the same local frame; their difference is the module's theta, independent of any heading.
-- **In view or not**: needs a rough heading of the performer, taken as the direction of its recent
-  motion, measured RELATIVE TO THE STATIC LANDMARKS (the goals, and the teammates, who stand still)
-  so the observer's own turning (it keeps the performer in view) cancels out: the offsets
-  performer -> landmark do not change when only the observer rotates. Smoothed with a time
-  constant (``heading_tau_s``); held while the performer is (nearly) still; before it has moved at
-  all, the performer is assumed to face the ball (a documented prior: every behaviour of this
-  world starts by going for the ball), or away from the observer when no ball is seen. An object is
-  in view when its azimuth is within half the (observer's own) horizontal field of view; out of
-  view it keeps the side it is on, as in Fig. 13.
+- **In view or not**: needs a rough heading of the performer. The rule ("the object it moves
+  toward", documented, no ground truth): while the ball is seen, the performer is taken to face
+  the ball (in this world every behaviour goes for the ball first and then pushes it ahead of
+  itself, and an omni robot strafes round the ball while facing it, so its direction of motion
+  would be a worse cue); smoothed over ``heading_tau_s``. When the ball is not seen, the heading is
+  the direction of its recent motion, measured RELATIVE TO THE STATIC
+  LANDMARKS (the goals, and the teammates, who stand still) so the observer's own turning (it
+  keeps the performer in view) cancels out: the offsets performer -> landmark do not change when
+  only the observer rotates; smoothed with a time constant (``heading_tau_s``) and held while the
+  performer is (nearly) still. ``heading_mode="motion"`` uses the motion direction only. An object
+  is in view when its azimuth is within half the (observer's own) horizontal field of view; out
+  of view it keeps the side it is on, as in Fig. 13.
 
 Every quantity is rough; what matters is that it moves the right way when the performer approaches
 or turns to an object, which is what V's temporal difference needs.
@@ -77,14 +80,16 @@ def local_scale(performer_width_px: float, body_diameter: float, mount: CameraMo
     return LocalScale(s, s * k, d)
 
 
-def offset_from_performer(perf: Track, obj: Track, scale: LocalScale, body_radius: float) -> tuple[float, float]:
-    """Rough floor offset performer centre -> object contact point in the LOCAL frame (m):
-    (lateral, +right in the observer's image; depth, + away from the observer).
+def offset_from_performer(perf: Track, obj: Track, scale: LocalScale, body_radius: float,
+                          object_radius: float = 0.0) -> tuple[float, float]:
+    """Rough floor offset performer centre -> object centre in the LOCAL frame (m): (lateral,
+    +right in the observer's image; depth, + away from the observer).
 
-    The performer's lowest image row is its near contact point; its centre lies one body radius
-    further away."""
+    A lowest image row is a body's near contact point as the observer sees it; the centre lies
+    one radius further away (the performer's body radius, the object's ``object_radius``: 0 for a
+    goal, whose mouth is what faces the field)."""
     lateral = (obj.u - perf.u) * scale.m_per_col
-    depth = (perf.bottom - obj.bottom) * scale.m_per_row - body_radius
+    depth = (perf.bottom - obj.bottom) * scale.m_per_row - body_radius + object_radius
     return lateral, depth
 
 
@@ -109,11 +114,24 @@ class PerformerViewEstimator:
     performer is "still" and its heading is held (m/s)."""
 
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
-                 field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06):
+                 field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
+                 heading_mode: str = "ball_or_motion", deadband_px: float = 6.0, deadband_rad: float = 0.06):
+        if heading_mode not in ("ball_or_motion", "motion"):
+            raise ValueError(f"heading_mode must be 'ball_or_motion' or 'motion', got {heading_mode!r}")
+        self.heading_mode = heading_mode
+        self.deadband_px, self.deadband_rad = deadband_px, deadband_rad
+        #: Objects the observer itself saw in the last estimated frame: for the others the
+        #: estimate says nothing (not "out of the performer's view": unknown).
+        self.last_observed: frozenset[str] = frozenset()
+        self._held: dict[str, tuple[float, float]] = {}
         self.mount = mount or CameraMount()
         self.intr = intr or Intrinsics()
         self.field = field or FieldSpec()
         self.body_diameter = 2.0 * self.field.robot_radius
+        f = self.field
+        # Known sizes of the objects (the observer's own world knowledge, no positions).
+        self.object_radius = {BALL: f.ball_radius, TEAMMATE1: f.teammate_radius, TEAMMATE2: f.teammate_radius,
+                              YELLOW_GOAL: 0.0, BLUE_GOAL: 0.0}
         self.hfov = 2.0 * math.atan2(self.intr.width / 2.0, self.intr.fx)
         self.heading_tau_s = heading_tau_s
         self.min_speed = min_speed
@@ -129,6 +147,8 @@ class PerformerViewEstimator:
         self._prev_offsets = {}
         self._prev_stamp = None
         self._prev_side = {}
+        self._held = {}
+        self.last_observed = frozenset()
 
     def estimate(self, frame: TrackFrame, performer: Track) -> SelfView:
         """The performer's estimated view at ``frame.stamp`` from the observer's tracks."""
@@ -138,13 +158,20 @@ class PerformerViewEstimator:
         for name in SEEN_OBJECTS:
             t = _best(frame.of(name))
             if t is not None:
-                offsets[name] = offset_from_performer(performer, t, scale, r)
+                offsets[name] = offset_from_performer(performer, t, scale, r, self.object_radius[name])
+        dt = None if self._prev_stamp is None else frame.stamp - self._prev_stamp
         self._update_heading(frame.stamp, offsets)
+        self._facing(offsets, dt)
         heading = self.heading
         half = self.hfov / 2.0
         objects: dict[str, ObjectView] = {}
+        self.last_observed = frozenset(offsets)
+        for name in list(self._held):
+            if name not in offsets:
+                del self._held[name]
         for name, (lat, dep) in offsets.items():
-            dist = math.hypot(lat, dep)
+            # The performer sees the object's near side: centre distance less the object's radius.
+            dist = math.hypot(lat, dep) - self.object_radius[name]
             az = wrap(direction(lat, dep) - heading)
             if abs(az) > half:
                 side = 1 if az > 0 else -1
@@ -156,12 +183,26 @@ class PerformerViewEstimator:
             if not math.isfinite(y) or y > self.intr.height - 1:
                 y, vis = float(self.intr.height - 1), Visibility.PARTIAL
             self._prev_side[name] = 1 if az > 0 else -1
-            objects[name] = ObjectView(y=float(y), azimuth=az, visibility=vis, side=0)
+            y, az = self._deadband(name, float(y), az)
+            objects[name] = ObjectView(y=y, azimuth=az, visibility=vis, side=0)
         for name, side in self._prev_side.items():
             # An object the observer no longer sees: the performer's view of it is unknown; keep
             # the side it was last on (out of view for the modules).
             objects.setdefault(name, ObjectView(side=side))
         return SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+
+    def _deadband(self, name: str, y: float, az: float) -> tuple[float, float]:
+        """Backlash on the estimated row (px) and azimuth (rad): a change smaller than the
+        deadband keeps the held value. This is the hysteresis at bin edges: estimation jitter
+        near an edge no longer flips the value state back and forth (FACTS.md), at the price of
+        a lag of one deadband."""
+        held = self._held.get(name)
+        if held is not None:
+            hy, ha = held
+            y = hy if abs(y - hy) < self.deadband_px else y
+            az = ha if abs(wrap(az - ha)) < self.deadband_rad else az
+        self._held[name] = (y, az)
+        return y, az
 
     def _update_heading(self, stamp: float, offsets: dict[str, tuple[float, float]]) -> None:
         prev, prev_stamp = self._prev_offsets, self._prev_stamp
@@ -187,8 +228,21 @@ class PerformerViewEstimator:
         vz = sum(m[1] for m in moves) / len(moves)
         a = min(1.0, dt / self.heading_tau_s)
         self._vel = (self._vel[0] + a * (vx - self._vel[0]), self._vel[1] + a * (vz - self._vel[1]))
-        if math.hypot(*self._vel) >= self.min_speed:
+        if math.hypot(*self._vel) >= self.min_speed and (self.heading_mode == "motion" or BALL not in offsets):
             self.heading = direction(*self._vel)
+
+    def _facing(self, offsets: dict[str, tuple[float, float]], dt: float | None) -> None:
+        """The 'faces the ball it goes for' part of the heading rule (see the module docstring),
+        smoothed over ``heading_tau_s`` so a noisy ball direction (the ball at its feet) does
+        not swing the field of view."""
+        if self.heading_mode != "ball_or_motion" or BALL not in offsets:
+            return
+        want = direction(*offsets[BALL])
+        if self.heading is None or dt is None or not (0.0 < dt < 0.5):
+            self.heading = want
+            return
+        a = min(1.0, dt / self.heading_tau_s)
+        self.heading = wrap(self.heading + a * wrap(want - self.heading))
 
 
 def performer_tracks(frame: TrackFrame) -> list[Track]:

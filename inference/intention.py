@@ -96,7 +96,7 @@ class IntentionEngine:
 
     def __init__(self, modules, beta: float = 0.1, mount: CameraMount | None = None,
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
-                 debounce_frames: int = 2, rise_window: int = 15, forget_after_s: float = 2.0,
+                 debounce_frames: int = 3, rise_window: int = 15, forget_after_s: float = 2.0,
                  max_robots: int = 16):
         from inference.modules import value_state
 
@@ -105,8 +105,21 @@ class IntentionEngine:
         self.names = tuple(modules.names)
         self.specs = {s.name: s for s in modules.specs}
         self.n_variables = {n: len(self.specs[n].variables) for n in self.names}
-        self.tables = {n: [float(v) for v in modules.value_table(n)] for n in self.names}
-        self.ranges = {n: (max(t) - min(t)) or 1.0 for n, t in self.tables.items()}
+        # V of a value state the module never visited in learning is unknown, not 0: None there
+        # (no evidence), else an estimate landing in such a state would read as a sudden fall.
+        visits = getattr(modules, "value_visits", None)
+        self.tables = {}
+        for n in self.names:
+            v = [float(x) for x in modules.value_table(n)]
+            if visits is not None:
+                seen = visits(n)
+                v = [x if seen[i] > 0 else None for i, x in enumerate(v)]
+            self.tables[n] = v
+        self.ranges = {}
+        for n, t in self.tables.items():
+            known = [x for x in t if x is not None]
+            self.ranges[n] = (max(known) - min(known)) if len(known) > 1 and max(known) > min(known) else 1.0
+        self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
         self.beta = beta
         self.mount = mount or CameraMount()
         self.intr = intr or Intrinsics()
@@ -170,9 +183,13 @@ class IntentionEngine:
     def _step_robot(self, robot: _Robot, frame: TrackFrame, perf: Track) -> IntentionEstimate:
         # A performer cut by the image border has a wrong apparent size, hence a wrong scale: no
         # new evidence this frame (V and g stay) rather than a false rise or fall.
+        observed: frozenset = frozenset()
         if perf.visibility != Visibility.PARTIAL and perf.since_seen_s < 0.5:
             view = robot.estimator.estimate(frame, perf)
+            observed = robot.estimator.last_observed
             for name in self.names:
+                if not self.objects[name] <= observed:
+                    continue  # the observer does not see what this module looks at: no evidence
                 s = self._value_state(self.specs[name], view)
                 cur = robot.state[name]
                 if cur is None:
@@ -188,7 +205,8 @@ class IntentionEngine:
                 else:
                     robot.pending[name] = (None, 0)
         values = {n: (self.tables[n][robot.state[n]] if robot.state[n] is not None else None) for n in self.names}
-        g = robot.reliability.update(values)
+        # Only modules that got evidence this frame may move their g.
+        g = robot.reliability.update({n: (v if self.objects[n] <= observed else None) for n, v in values.items()})
         rise = {}
         for n in self.names:
             h = robot.history[n]

@@ -301,7 +301,7 @@ FRAME_RATE_HZ = 30.0
 #: A pass is complete when the ball centre comes this close to the teammate's centre (m).
 PASS_REACH_M = 0.45
 #: The demonstration ends this long after its task was achieved (s).
-AFTER_SUCCESS_S = 0.5
+AFTER_SUCCESS_S = 0.0
 
 
 def waypoint_twist(pose: Pose2D, target: tuple[float, float, float], speed: float,
@@ -432,10 +432,11 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     if kind == "smooth":
         from inference.smooth import SmoothController
 
-        smooth = SmoothController(task, speed_scale=scenario.speed_scale) if _accepts_speed_scale(SmoothController) \
-            else SmoothController(task)
+        smooth = SmoothController(task, speed_scale=scenario.speed_scale)
     elif kind == "learned":
-        learned = _learned_controller(modules, task)
+        from inference.policies import LearnedController
+
+        learned = LearnedController(modules, task, speed_scale=scenario.speed_scale).command
     else:
         waypoints = WaypointController(scenario.waypoints, scenario.speed * scenario.speed_scale)
 
@@ -446,14 +447,12 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
 
         cam = RenderedCamera(world, "observer", intr, mount)
     steps_per_frame = max(1, round(1.0 / (FRAME_RATE_HZ * world.time_step)))
-    period = modules.actions.decision_period_s
     n_frames = int(round(scenario.duration_s * FRAME_RATE_HZ))
     times: list[float] = []
     answers = {"value": [], "transition": []}
     series = {"t": [], "V": {n: [] for n in modules.names}, "g": {n: [] for n in modules.names},
               "intention": {"value": [], "transition": []}} if record else None
     perf_view = None
-    next_decision = 0.0
     performer_twist = None
     done_at = None
     try:
@@ -464,15 +463,12 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
             if smooth is not None:
                 performer_twist = smooth.command(state, "performer")
             elif learned is not None:
-                if t >= next_decision - 1e-9:
-                    own = measure(state, "performer", mount, intr, stamp=t, seq=i)
-                    perf_view = view_from_detections(own, intr, perf_view)
-                    performer_twist = learned(perf_view)
-                    next_decision = t + period
+                own = measure(state, "performer", mount, intr, stamp=t, seq=i)
+                perf_view = view_from_detections(own, intr, perf_view)
+                performer_twist = learned(perf_view)  # holds its action for the decision period
             else:
                 performer_twist = waypoints.command(state.robots["performer"])
-            world.set_robot_twist("performer", performer_twist.scaled(scenario.speed_scale) if learned is not None
-                                  and scenario.speed_scale != 1.0 else performer_twist)
+            world.set_robot_twist("performer", performer_twist)
             # The observer sees.
             if cam is not None:
                 frame = cam.capture()
@@ -507,27 +503,6 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     dropped = {"value": dict(engine.dropped), "transition": dict(baseline.dropped)}
     return TrialResult(scenario.name, scenario.truth, seed, times[-1] if times else 0.0, done_at is not None,
                        methods, series, dropped)
-
-
-def _accepts_speed_scale(cls) -> bool:
-    import inspect
-
-    try:
-        return "speed_scale" in inspect.signature(cls).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-def _learned_controller(modules, task: str):
-    """view -> Twist with the observer's own learned policy for ``task`` (the performer runs
-    exactly what the observer learned: Table 2's ShootBlueGoal1)."""
-    try:
-        from inference.smooth import LearnedController
-
-        ctrl = LearnedController(modules, task)
-        return ctrl.command
-    except ImportError:
-        return lambda view: modules.act(task, view)[1]
 
 
 def _main_estimate(ests):

@@ -74,7 +74,7 @@ def test_performer_approaching_the_ball_makes_its_estimated_ball_row_rise(side):
 @pytest.mark.timeout(20)
 def test_heading_from_motion_decides_what_is_in_view_and_theta_tracks_alignment():
     obs = Pose2D(0.0, 1.9, -math.pi / 2)
-    est = PerformerViewEstimator(MOUNT, INTR, F)
+    est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="motion")
     ball = (-1.2, 0.0)
     # The performer drives toward the blue goal (-x) behind the ball: ball and goal both ahead,
     # nearly aligned (theta small); a later segment it drives away (+x): both behind it, out of view.
@@ -84,10 +84,28 @@ def test_heading_from_motion_decides_what_is_in_view_and_theta_tracks_alignment(
         view = est.estimate(fr, fr.of("performer")[0])
     b, g = view.get("ball"), view.get("blue_goal")
     assert b.in_view and g.in_view
-    assert abs(g.azimuth - b.azimuth) < 0.2
+    assert abs(g.azimuth - b.azimuth) < 0.4  # rough: a goal seen obliquely is located by its near corner
     for i in range(30, 75):
         t = i / 30.0
         fr = _frame(t, obs, Pose2D(-0.7 + 0.6 * (t - 1.0), 0.05, 0.0), ball)
         view = est.estimate(fr, fr.of("performer")[0])
     assert not view.get("ball").in_view and not view.get("blue_goal").in_view
     assert view.get("blue_goal").side != 0
+
+
+@pytest.mark.timeout(20)
+def test_default_heading_faces_the_ball_while_it_is_away_and_follows_motion_when_at_its_feet():
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    est = PerformerViewEstimator(MOUNT, INTR, F)
+    ball = (-1.2, 0.0)
+    fr = _frame(0.0, obs, Pose2D(0.2, -0.5, 2.0), ball)  # strafing round: faces the ball
+    view = est.estimate(fr, fr.of("performer")[0])
+    assert view.get("ball").in_view and abs(view.get("ball").azimuth) < 1e-9
+    for i in range(30):  # ball at its feet, pushing toward the blue goal (-x)
+        t = 1.0 + i / 30.0
+        x = -1.0 - 0.4 * (t - 1.0)
+        fr = _frame(t, obs, Pose2D(x, 0.0, math.pi), (x - 0.3, 0.0))
+        view = est.estimate(fr, fr.of("performer")[0])
+    assert view.get("blue_goal").in_view and abs(view.get("blue_goal").azimuth) < 0.35
+    with pytest.raises(ValueError):
+        PerformerViewEstimator(heading_mode="telepathy")

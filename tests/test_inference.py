@@ -1,0 +1,94 @@
+"""The intention engine on garbage and on nothing; quick demonstrations of every Table 2 row and
+of a performer the observer never learned (geometric camera, real World, real tracker)."""
+import dataclasses
+import math
+
+import pytest
+
+from inference.artifact import load_artifact
+from inference.baseline import TransitionBaseline
+from inference.intention import IntentionEngine
+from robot.observation import Track, TrackFrame, TrackStatus
+from sim_backend.scenario import SCENARIO_DIR, TABLE2_ROWS, load_scenario, run_trial
+
+
+@pytest.fixture(scope="module")
+def modules():
+    return load_artifact()
+
+
+def _perf(tid=1, **kw):
+    base = dict(track_id=tid, name="performer", status=TrackStatus.CONFIRMED, u=160.0, v=120.0, bottom=130.0,
+                width=40.0, height=20.0)
+    base.update(kw)
+    return Track(**base)
+
+
+@pytest.mark.timeout(20)
+def test_garbage_tracks_are_dropped_and_counted_never_raised(modules):
+    eng, base = IntentionEngine(modules), TransitionBaseline(modules)
+    garbage = [
+        "not a frame",
+        None,
+        TrackFrame(float("nan"), 0, 320, 240, (_perf(),)),
+        TrackFrame(1.0, 1, 320, 240, (_perf(u=float("nan")), _perf(2, width=-3.0), _perf(3, bottom=float("inf")), "junk")),
+        TrackFrame(0.5, 2, 320, 240, (_perf(),)),  # stamp went backwards after 1.0
+    ]
+    for g in garbage:
+        assert eng.step(g) == []
+        assert base.step(g) == []
+    assert eng.dropped["not_a_track_frame"] == 2
+    assert eng.dropped["bad_stamp"] == 1
+    assert eng.dropped["bad_track"] == 4
+    assert eng.dropped["stamp_backwards"] == 1
+    assert sum(base.dropped.values()) >= 8
+    # After the garbage, a good frame still works.
+    out = eng.step(TrackFrame(2.0, 3, 320, 240, (_perf(),)))
+    assert len(out) == 1 and set(out[0].g) == set(modules.names)
+
+
+@pytest.mark.timeout(20)
+def test_nothing_seen_means_unknown(modules):
+    eng = IntentionEngine(modules)
+    for i in range(60):  # a performer standing still, nothing else in view
+        (est,) = eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(),)))
+    assert est.intention is None and est.candidates == ()
+    assert all(g == 0.0 for g in est.g.values())
+    assert eng.step(TrackFrame(3.0, 99, 320, 240, ())) == []  # no performer at all: no estimate
+
+
+@pytest.mark.timeout(20)
+def test_each_observed_robot_has_its_own_reliabilities(modules):
+    eng = IntentionEngine(modules)
+    ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 14.0, 14.0)
+    for i in range(30):
+        # robot 1 drives toward the ball (its lower edge and the ball's converge); robot 2 stays put
+        p1 = _perf(1, u=220.0 - 3.0 * i, bottom=150.0)
+        p2 = _perf(2, u=300.0, bottom=100.0, width=30.0)
+        out = {e.track_id: e for e in eng.step(TrackFrame(i / 30.0, i, 320, 240, (p1, p2, ball)))}
+    assert set(out) == {1, 2}
+    assert eng.robots[1].reliability is not eng.robots[2].reliability
+    assert out[1].g["GoToBall"] > out[2].g["GoToBall"]
+
+
+def _trials(path, seeds, modules):
+    sc = load_scenario(path)
+    return sc, [run_trial(sc, s, camera="geometric", modules=modules) for s in seeds]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("label, stem", TABLE2_ROWS)
+def test_table2_rows_value_method_right_on_most(label, stem, modules):
+    sc, results = _trials(SCENARIO_DIR / f"{stem}.toml", range(3), modules)
+    right = sum(r.methods["value"].success for r in results)
+    assert right >= 2, [(r.seed, r.methods["value"].final, r.task_done) for r in results]
+    for r in results:  # both methods answered on the same frames
+        assert set(r.methods) == {"value", "transition"}
+
+
+@pytest.mark.timeout(60)
+def test_curved_waypoint_performer_never_learned_is_recognised(modules):
+    sc, results = _trials(SCENARIO_DIR / "curved_waypoints_blue.toml", range(3), modules)
+    assert sc.controller == "waypoints"
+    right = sum(r.methods["value"].success for r in results)
+    assert right >= 2, [(r.seed, r.methods["value"].final, r.task_done) for r in results]
