@@ -1,0 +1,98 @@
+"""``intentbot run``: the on-robot daemon.
+
+``intentbot run --config /etc/intentbot/robot.toml`` on a robot (socketcan ``can0``, the camera at
+its ``/dev/v4l/by-id/...`` path); ``intentbot run --sim`` on the embedded simulation (PyBullet
+world, simulated ODrive nodes on a virtual CAN bus, rendered camera, a scripted performer).
+
+Runs camera -> perception -> tracks over zenoh -> inference -> base controller, with the life
+cycle (configured, then active unless ``--no-activate``), health on ``intentbot/<id>/health``,
+commands on ``intentbot/<id>/cmd/**`` (validated, clamped, expiring), and ``--record FILE.mcap``.
+SIGTERM / SIGINT: wheels to zero, axes IDLE, recording closed, zenoh closed, exit 0; a second
+signal exits at once (status 130).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+
+log = logging.getLogger(__name__)
+
+
+def cmd_run(args) -> int:
+    import dataclasses
+
+    from robot import zenoh_net
+    from robot.config import SIM_DEFAULT, load_config
+    from robot.daemon import Daemon, DaemonOptions
+
+    if not (args.seconds >= 0 and math.isfinite(args.seconds)):
+        raise SystemExit("intentbot run: --seconds must be >= 0")
+    cfg = load_config(args.config if args.config else (SIM_DEFAULT if args.sim else None))
+    if args.can_channel:
+        cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, channel=args.can_channel))
+    if args.sim and cfg.camera.backend != "sim":
+        raise SystemExit("intentbot run: --sim needs a config with [camera] backend = \"sim\"")
+    sim = args.sim or cfg.camera.backend == "sim"
+    listen, connect = zenoh_net.endpoints_from_args(args)
+    if args.listen is None:
+        listen = list(cfg.zenoh.listen)
+    if args.connect is None:
+        connect = list(cfg.zenoh.connect)
+    opts = DaemonOptions(sim=sim, listen=listen, connect=connect, zenoh_config=args.zenoh_config,
+                         record=args.record, activate=not args.no_activate, run_inference=not args.no_inference,
+                         performer_twist=(args.performer_vx, args.performer_wz))
+    stop = threading.Event()
+    signals = {"n": 0, "t": None}
+
+    def on_signal(signum, _frame):
+        signals["n"] += 1
+        if signals["n"] > 1:
+            os._exit(130)  # a second signal: out at once (the nodes' watchdog stops the wheels)
+        signals["t"] = time.monotonic()
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    daemon = Daemon(cfg, opts)
+    try:
+        daemon.start()
+        print(json.dumps({"event": "started", "robot_id": cfg.robot.id, "state": daemon.lifecycle.state.value,
+                          "listen": listen, "sim": sim, "pid": os.getpid()}), flush=True)
+        deadline = None if args.seconds == 0 else time.monotonic() + args.seconds
+        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            stop.wait(0.05)
+    finally:
+        daemon.stop("signal" if stop.is_set() else "time up")
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    summary = {"event": "stopped", "counters": daemon.counters,
+               "stage_cpu_s": {k: round(v.cpu_s, 4) for k, v in daemon.stage_cpu.items()},
+               "health": {n: c.state.value for n, c in daemon.health.snapshot().items()}}
+    if signals["t"] is not None:
+        summary["stop_s"] = round(time.monotonic() - signals["t"], 4)
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+def register(subparsers) -> None:
+    from robot import zenoh_net
+
+    p = subparsers.add_parser("run", help="run the on-robot daemon (real robot or --sim)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", metavar="FILE", help="robot TOML config (default with --sim: the embedded simulation config)")
+    p.add_argument("--sim", action="store_true", help="embed the simulation: PyBullet world, simulated ODrive nodes, rendered camera")
+    p.add_argument("--seconds", type=float, default=0.0, help="run this long (s; default 0 = until SIGTERM/SIGINT)")
+    p.add_argument("--record", metavar="FILE.mcap", help="record every published message to MCAP")
+    p.add_argument("--no-activate", action="store_true", help="stay configured (read-only) until a cmd/lifecycle activate")
+    p.add_argument("--no-inference", action="store_true", help="do not run inference here (another process publishes intentions)")
+    p.add_argument("--can-channel", metavar="CH", help="override [can] channel (a virtual bus name in tests)")
+    p.add_argument("--performer-vx", type=float, default=0.15, help="sim: the scripted performer's speed (m/s)")
+    p.add_argument("--performer-wz", type=float, default=0.25, help="sim: the scripted performer's turn rate (rad/s)")
+    zenoh_net.add_zenoh_args(p, default_listen=[zenoh_net.ROBOT_LISTEN])
+    p.set_defaults(func=cmd_run)

@@ -1,0 +1,580 @@
+"""The on-robot daemon (``intentbot run``): camera -> perception -> tracks over zenoh -> inference
+-> base controller, with the life cycle, safety arbiter, health, recording and clean stops.
+
+Threads (each stage measures its own CPU time with ``time.thread_time`` for the benchmark):
+
+* **perception**: reads the newest camera frame (never older than ``camera.max_age_s``), detects
+  and tracks, publishes ``perception/detections`` and ``perception/tracks``. A frozen or failing
+  camera makes it publish nothing (health ``camera`` degraded): inference pauses instead of
+  reasoning on stale frames, and the arbiter's stale-message rule stops the base.
+* **inference**: subscribes ``perception/tracks`` over zenoh (so an inference process elsewhere
+  is the same thing), steps :class:`inference.intention.IntentionEngine` on every track frame in
+  order, publishes ``inference/intention``.
+* **control** (50 Hz): the :class:`robot.safety.BaseArbiter` decides teleop > watch > stop; the
+  twist goes through the kinematics (saturated) to the wheel motors while the life cycle is
+  active. Publishes ``base/state`` (10 Hz), ``health`` (2 Hz).
+* **supervisor**: when the motor driver is in safe stop (heartbeat lost, CAN send failure,
+  bus-off), re-arms it with exponential back-off, at most ``max_rearm_tries`` times in a row; then
+  it deactivates and waits for an operator's ``activate``.
+
+Commands arrive on ``intentbot/<id>/cmd/**`` and are validated by :mod:`robot.safety`.
+
+Stopping (:meth:`Daemon.stop`, on SIGTERM/SIGINT): the wheels are commanded to zero and the axes
+to IDLE first, then threads, recording and zenoh sessions are closed.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from robot.health import Health, HealthBoard
+from robot.lifecycle import Lifecycle, State, Transition, TransitionEvent
+from robot.safety import BaseArbiter, CommandError, Limits, LifecycleRequest, Mode, validate_lifecycle
+
+log = logging.getLogger(__name__)
+
+CONTROL_HZ = 50.0
+BASE_STATE_HZ = 10.0
+HEALTH_HZ = 2.0
+
+
+class DaemonError(RuntimeError):
+    """The daemon could not start (hardware, zenoh, config)."""
+
+
+@dataclass
+class DaemonOptions:
+    """How to run: ``sim`` embeds the PyBullet world and simulated nodes; ``listen``/``connect``
+    zenoh endpoints; ``record`` an MCAP path; ``activate`` arm at start; ``run_inference`` in
+    this process (False: another process publishes intentions); ``bus_wrapper`` wraps the motor
+    bus (fault injection in tests); ``performer_twist`` the scripted performer's twist in the sim
+    (vx m/s, wz rad/s)."""
+
+    sim: bool = True
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: list[str] = field(default_factory=list)
+    zenoh_config: str | None = None
+    record: str | None = None
+    activate: bool = True
+    run_inference: bool = True
+    bus_wrapper: Callable[[Any], Any] | None = None
+    watchdog_timeout_s: float = 0.2
+    max_rearm_tries: int = 8
+    rearm_backoff_s: tuple[float, float] = (0.1, 2.0)
+    performer_twist: tuple[float, float] = (0.15, 0.25)
+    realtime_factor: float = 1.0
+
+
+class LatestFrame:
+    """A :class:`robot.hal.Camera` fed by the simulation's runner thread (PyBullet is not
+    thread-safe, so frames are rendered where the physics steps and handed over here). Ages are
+    measured on ``clock`` (the world's time, s). ``frozen`` / ``failing`` inject camera faults."""
+
+    def __init__(self, width: int, height: int, clock: Callable[[], float]):
+        self.width, self.height = width, height
+        self._clock = clock
+        self._frame = None
+        self._lock = threading.Lock()
+        self.frozen = False
+        self.failing = False
+
+    def push(self, _robot: str, frame) -> None:
+        if self.frozen:
+            return
+        with self._lock:
+            self._frame = frame
+
+    def read_latest(self, max_age: float | None = None):
+        from robot.hal import CameraError, StaleFrameError
+
+        if self.failing:
+            raise CameraError("camera read failed (injected)")
+        with self._lock:
+            frame = self._frame
+        if frame is None:
+            raise CameraError("no frame yet")
+        age = self._clock() - frame.stamp
+        if max_age is not None and age > max_age:
+            raise StaleFrameError(f"newest frame is {age:.3f} s old (max_age {max_age:.3f} s)")
+        return frame
+
+    def close(self) -> None:
+        pass
+
+
+def intention_message(estimates, seq: int, stamp: float, robot_id: str):
+    """The wire :class:`robot.wire.IntentionMessage` of one engine step."""
+    from robot import wire
+    from robot.field import PERFORMER
+
+    observed = tuple(
+        wire.ObservedIntention(
+            track_id=int(e.track_id), name=PERFORMER,
+            modules=tuple(wire.ModuleEstimate(m, None if e.values.get(m) is None else float(e.values[m]),
+                                              float(e.g.get(m, 0.0))) for m in sorted(e.g)),
+            candidates=tuple(e.candidates), intention=e.intention)
+        for e in estimates)
+    return wire.IntentionMessage(observed, method="value", seq=int(seq), stamp=float(stamp), robot_id=robot_id)
+
+
+def make_engine(cfg):
+    """The intention engine the daemon and ``intentbot replay`` both use (same artifact, same
+    parameters: replay must reproduce the daemon exactly)."""
+    from inference.artifact import load_artifact
+    from inference.intention import IntentionEngine
+
+    modules = load_artifact(cfg.inference.artifact or None)
+    return IntentionEngine(modules, beta=cfg.inference.beta, mount=cfg.mount(), intr=cfg.intrinsics())
+
+
+class StageClock:
+    """CPU seconds a thread spent (``time.thread_time``), read by the benchmark."""
+
+    def __init__(self):
+        self.cpu_s = 0.0
+        self.wall_start = time.monotonic()
+        self._t0 = None
+
+    def begin(self):
+        self._t0 = time.thread_time()
+
+    def end(self):
+        if self._t0 is not None:
+            self.cpu_s += time.thread_time() - self._t0
+            self._t0 = None
+
+
+class Daemon:
+    """One robot's daemon. ``start()`` configures (and activates), ``stop()`` ends it; both are
+    idempotent. ``wait(seconds)`` blocks until stopped or the time is up."""
+
+    def __init__(self, cfg, options: DaemonOptions | None = None):
+        self.cfg = cfg
+        self.opt = options or DaemonOptions()
+        self.robot_id = cfg.robot.id
+        self.health = HealthBoard()
+        self.limits = Limits.from_config(cfg)
+        self.arbiter = BaseArbiter(self.limits)
+        self.lifecycle = Lifecycle()
+        self.lifecycle.on(Transition.CONFIGURE, self._on_configure)
+        self.lifecycle.on(Transition.ACTIVATE, self._on_activate)
+        self.lifecycle.on(Transition.DEACTIVATE, self._on_deactivate)
+        self.lifecycle.on(Transition.SHUTDOWN, self._on_shutdown)
+        self.lifecycle.add_listener(self._publish_lifecycle)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.stage_cpu = {"perception": StageClock(), "inference": StageClock(), "control": StageClock()}
+        self.counters: dict[str, int] = {"frames": 0, "stale_frames": 0, "intentions": 0, "control_ticks": 0,
+                                         "rearm_tries": 0, "rearms": 0, "setpoint_errors": 0}
+        self.session = None
+        self.recorder = None
+        self.sim = None
+        self.camera = None
+        self.motors = None
+        self.bus = None
+        self._pubs: dict[str, Any] = {}
+        self._subs: list[Any] = []
+        self._pub_lock = threading.Lock()
+        self._mode = Mode.STOP
+        self._twist = None
+        self._rearm_failures = 0
+        self._next_rearm = 0.0
+        self._stopped = False
+
+    # --- publishing ------------------------------------------------------------------------------
+
+    def publish(self, topic: str, msg) -> None:
+        """Publish ``msg`` on ``intentbot/<id>/<topic>`` and record it. Never raises: a failed
+        publish is counted in the zenoh component's health."""
+        pub = self._pubs.get(topic)
+        if pub is None:
+            return
+        try:
+            with self._pub_lock:
+                payload = pub.put(msg)
+            if self.recorder is not None:
+                self.recorder.record(pub.key, pub.schema, payload)
+        except Exception as exc:  # a wire/zenoh error on one message must not stop a stage
+            self.health.error("zenoh", f"publish {topic}: {exc}")
+
+    def _publish_lifecycle(self, event: TransitionEvent) -> None:
+        from robot import wire
+
+        self.publish("lifecycle", wire.LifecycleMessage(
+            wire.LifecycleState(event.state.value), wire.LifecycleState(event.previous.value),
+            wire.LifecycleTransition(event.transition.value), event.reason, robot_id=self.robot_id))
+
+    # --- life cycle hooks ------------------------------------------------------------------------
+
+    def _on_configure(self, _event) -> None:
+        from robot import zenoh_net
+
+        if self.opt.record:
+            from robot.recorder import Recorder
+
+            self.recorder = Recorder(self.opt.record)
+        cfg_z = zenoh_net.make_config(self.cfg.zenoh.mode, self.opt.listen, self.opt.connect,
+                                      self.opt.zenoh_config or self.cfg.zenoh.config_file or None)
+        self.session = zenoh_net.open_session(cfg_z)
+        self._alive = zenoh_net.declare_alive(self.session, self.robot_id)
+        for topic in ("perception/detections", "perception/tracks", "inference/intention", "health",
+                      "base/state", "lifecycle"):
+            self._pubs[topic] = zenoh_net.Publisher(self.session, self.robot_id, topic)
+        self._open_hardware()
+        self._subs.append(zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "inference/intention"),
+                                               self._on_intention, on_drop=self._on_drop))
+        self._subs.append(zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "perception/tracks"),
+                                               self._on_tracks_for_base, on_drop=self._on_drop))
+        self._cmd_sub = self.session.declare_subscriber(f"{zenoh_net.ROOT}/{self.robot_id}/cmd/**", self._on_command)
+        if self.opt.run_inference:
+            self.engine = make_engine(self.cfg)
+            self._tracks_in = zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "perception/tracks"),
+                                                   on_drop=self._on_drop, maxsize=300)
+            self._subs.append(self._tracks_in)
+            self._spawn("inference", self._inference_loop)
+        self._spawn("perception", self._perception_loop)
+        self._spawn("control", self._control_loop)
+        self._spawn("supervisor", self._supervisor_loop)
+
+    def _open_hardware(self) -> None:
+        import dataclasses
+
+        from drivers.can_bus import open_bus
+        from drivers.odrive.driver import ODriveWheelMotors
+        from robot.kinematics import OmniGeometry
+
+        cfg = self.cfg
+        self.geometry = OmniGeometry.from_config(cfg.base)
+        if self.opt.sim:
+            from robot.commands.sim import build_session
+            from robot.kinematics import Twist
+
+            self.sim = build_session(cfg, robot=self.robot_id, realtime_factor=self.opt.realtime_factor,
+                                     watchdog_timeout_s=self.opt.watchdog_timeout_s)
+            world = self.sim.world
+            intr = cfg.intrinsics()
+            self.camera = LatestFrame(intr.width, intr.height, clock=lambda: world.time)
+            from sim_backend.sim_camera import GeometricCamera, RenderedCamera
+
+            cam_cls = RenderedCamera if cfg.camera.render == "rendered" else GeometricCamera
+            self.sim.camera = cam_cls(world, self.robot_id, intr, cfg.mount(), fps=cfg.camera.fps)
+            self.sim.frame_callbacks.append(self.camera.push)
+            vx, wz = self.opt.performer_twist
+            if "performer" in world.robot_names and self.robot_id != "performer":
+                world.set_robot_twist("performer", Twist(vx, 0.0, wz))  # a scripted performer, driving an arc
+            self.sim.node_bus.start()
+            self.sim.runner.start()
+        else:
+            from drivers.camera_opencv import OpenCVCamera
+
+            self.camera = OpenCVCamera.from_config(cfg.camera)
+        bus = open_bus(cfg.can.interface, cfg.can.channel, cfg.can.bitrate)
+        self.bus = bus
+        if self.opt.bus_wrapper is not None:
+            bus = self.opt.bus_wrapper(bus)
+        self.motor_bus = bus
+        self.motors = ODriveWheelMotors.from_config(cfg, bus, on_fault=self._on_motor_fault)
+
+    def _on_activate(self, _event) -> None:
+        # a stale command must never make the robot jump: forget every command, zero, then arm
+        self.arbiter.reset()
+        self._rearm_failures = 0
+        self.motors.clear_errors()
+        self.motors.arm()
+        self.health.set("base", Health.OK, "armed")
+
+    def _on_deactivate(self, _event) -> None:
+        self.motors.disarm()
+        self.arbiter.reset()
+
+    def _on_shutdown(self, _event) -> None:
+        if self.motors is not None:
+            self.motors.disarm()
+
+    def _on_motor_fault(self, node_id, reason: str) -> None:
+        self.health.error("base", f"node {node_id}: {reason}" if node_id is not None else reason, Health.FAULT)
+
+    # --- subscriptions ---------------------------------------------------------------------------
+
+    def _on_drop(self, key: str, reason: str, _detail: str) -> None:
+        self.health.count("zenoh", f"dropped_{reason}")
+
+    def _on_intention(self, rec) -> None:
+        self.arbiter.on_intention()
+
+    def _on_tracks_for_base(self, rec) -> None:
+        from inference.view import azimuth_of_column
+        from robot.field import PERFORMER
+
+        frame = rec.message.frame
+        perf = [t for t in frame.tracks if t.name == PERFORMER and t.status.value in ("confirmed", "coasting")]
+        if perf:
+            best = min(perf, key=lambda t: t.since_seen_s)
+            self.arbiter.on_performer_bearing(azimuth_of_column(best.u, self.cfg.intrinsics()))
+        else:
+            self.arbiter.on_performer_bearing(None)
+
+    def _on_command(self, sample) -> None:
+        """Every ``cmd/**`` sample: validated here, applied by the arbiter or the life cycle.
+        Nothing a command says can raise out of this callback."""
+        from robot import wire
+
+        key = str(sample.key_expr)
+        topic = key.split("/", 2)[-1]
+        payload = sample.payload.to_bytes()
+        if self.recorder is not None:
+            schema = {"cmd/twist": "twist_cmd", "cmd/lifecycle": "lifecycle_cmd", "cmd/estop": "estop_cmd"}.get(topic)
+            if schema:
+                self.recorder.record(key, schema, payload)
+        try:
+            if topic == "cmd/twist":
+                if self.arbiter.on_teleop_payload(payload) is None:
+                    self.health.count("commands", "rejected")
+                return
+            if topic == "cmd/estop":
+                wire.decode("estop_cmd", payload)
+                self.estop("operator estop")
+                return
+            if topic == "cmd/lifecycle":
+                req = validate_lifecycle(wire.decode("lifecycle_cmd", payload))
+                # transitions arm motors (blocking up to the arm timeout): not on zenoh's thread
+                threading.Thread(target=self._request, args=(req,), name="lifecycle-cmd", daemon=True).start()
+                return
+            self.health.count("commands", "unknown_topic")
+        except (wire.WireError, CommandError) as exc:
+            self.health.count("commands", f"rejected_{getattr(exc, 'reason', 'bad')}")
+
+    def _request(self, req: LifecycleRequest) -> None:
+        from robot.lifecycle import LifecycleError
+
+        try:
+            if req is LifecycleRequest.ACTIVATE and self.lifecycle.state is State.CONFIGURED:
+                self.lifecycle.activate("operator")
+            elif req is LifecycleRequest.DEACTIVATE and self.lifecycle.state is State.ACTIVE:
+                self.lifecycle.deactivate("operator")
+        except LifecycleError as exc:
+            self.health.error("lifecycle", str(exc))
+
+    def estop(self, reason: str) -> None:
+        """Latch a stop, Estop the nodes, and leave the active state."""
+        self.arbiter.estop()
+        if self.motors is not None:
+            self.motors.estop()
+        if self.lifecycle.state is State.ACTIVE:
+            try:
+                self.lifecycle.trigger(Transition.DEACTIVATE, reason)
+            except Exception as exc:
+                log.warning("deactivate after estop: %s", exc)
+
+    # --- stages ----------------------------------------------------------------------------------
+
+    def _spawn(self, name: str, target) -> None:
+        t = threading.Thread(target=self._guard, args=(name, target), name=f"intentbot-{name}", daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    def _guard(self, name: str, target) -> None:
+        try:
+            target()
+        except Exception as exc:  # a stage's bug: report it as a fault, the base stops by the arbiter's rules
+            log.exception("stage %s crashed", name)
+            self.health.error(name, f"crashed: {exc}", Health.FAULT)
+
+    def _perception_loop(self) -> None:
+        from perception.pipeline import Perception
+        from robot import wire
+        from robot.hal import CameraError, StaleFrameError
+
+        perception = Perception.from_config(self.cfg)
+        period = 1.0 / self.cfg.camera.fps
+        max_age = self.cfg.camera.max_age_s
+        last_seq = None
+        clock = self.stage_cpu["perception"]
+        next_t = time.monotonic()
+        self.health.set("camera", Health.OK)
+        while not self._stop.is_set():
+            next_t += period / 2  # poll at twice the frame rate: a new frame waits at most half a period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()
+            try:
+                frame = self.camera.read_latest(max_age=max_age)
+            except StaleFrameError as exc:
+                self.counters["stale_frames"] += 1
+                self.health.error("camera", str(exc))
+                continue
+            except CameraError as exc:
+                self.health.error("camera", str(exc))
+                continue
+            if frame.seq == last_seq:
+                continue
+            if self.health.state("camera") is not Health.OK:
+                self.health.set("camera", Health.OK, "frames again")
+            last_seq = frame.seq
+            clock.begin()
+            try:
+                dets, tracks = perception.process(frame)
+                self.counters["frames"] += 1
+                self.health.count("perception", "frames")
+                self.publish("perception/detections", wire.DetectionsMessage(dets, robot_id=self.robot_id))
+                self.publish("perception/tracks", wire.TracksMessage(tracks, robot_id=self.robot_id))
+            finally:
+                clock.end()
+
+    def _inference_loop(self) -> None:
+        clock = self.stage_cpu["inference"]
+        self.health.set("inference", Health.OK)
+        while not self._stop.is_set():
+            rec = self._tracks_in.get(timeout=0.1)
+            if rec is None:
+                continue
+            clock.begin()
+            try:
+                frame = rec.message.frame
+                estimates = self.engine.step(frame)
+                self.counters["intentions"] += 1
+                self.publish("inference/intention", intention_message(estimates, frame.seq, frame.stamp, self.robot_id))
+            finally:
+                clock.end()
+
+    def _control_loop(self) -> None:
+        from robot import wire
+        from robot.hal import HardwareError
+        from robot.kinematics import saturate
+
+        period = 1.0 / CONTROL_HZ
+        t0 = time.monotonic()
+        k = 0
+        clock = self.stage_cpu["control"]
+        next_state = next_health = 0.0
+        while not self._stop.is_set():
+            k += 1
+            delay = t0 + k * period - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            clock.begin()
+            try:
+                self.counters["control_ticks"] += 1
+                decision = self.arbiter.decide()
+                self._mode = decision.mode
+                twist, speeds, _ = saturate(self.geometry, decision.twist)
+                self._twist = twist
+                if self.lifecycle.state is State.ACTIVE and self.motors.armed and self.motors.fault is None:
+                    try:
+                        self.motors.set_wheel_velocities(list(speeds))
+                    except HardwareError as exc:
+                        self.counters["setpoint_errors"] += 1
+                        self.health.error("base", str(exc))
+                now = time.monotonic()
+                if now >= next_state:
+                    next_state = now + 1.0 / BASE_STATE_HZ
+                    states = self.motors.states()
+                    wheels = tuple(wire.WheelState(
+                        s.node_id, float(s.commanded_velocity),
+                        s.position if math.isfinite(s.position) else None,
+                        s.velocity if math.isfinite(s.velocity) else None,
+                        int(s.axis_state), int(s.axis_error), int(s.active_errors), int(s.disarm_reason),
+                        s.health.value == "ok") for s in states)
+                    self.publish("base/state", wire.BaseStateMessage(
+                        wheels, twist.vx, twist.vy, twist.wz, armed=self.motors.armed, mode=decision.mode.value,
+                        robot_id=self.robot_id))
+                    self.health.gauge("base", "send_failures", self.motors.counters.get("send_failures", 0))
+                    self.health.gauge("arbiter", "mode_" + decision.mode.value, 1)
+                if now >= next_health:
+                    next_health = now + 1.0 / HEALTH_HZ
+                    self.publish("health", self.health.message(self.robot_id))
+            finally:
+                clock.end()
+
+    def _supervisor_loop(self) -> None:
+        """Re-arm after a motor fault, with back-off and a bounded number of tries."""
+        from robot.hal import HardwareError
+
+        lo, hi = self.opt.rearm_backoff_s
+        while not self._stop.wait(0.02):
+            if self.lifecycle.state is not State.ACTIVE or self.motors.fault is None:
+                if self.motors.fault is None and self.lifecycle.state is State.ACTIVE \
+                        and self.health.state("base") is Health.FAULT:
+                    self.health.set("base", Health.OK, "recovered")
+                continue
+            now = time.monotonic()
+            if now < self._next_rearm:
+                continue
+            self.counters["rearm_tries"] += 1
+            try:
+                self.motors.clear_errors()
+                self.motors.arm(timeout=0.5)
+                self._rearm_failures = 0
+                self.counters["rearms"] += 1
+                self.arbiter.reset()  # zero commands on every (re-)activation
+                self.health.set("base", Health.OK, "re-armed")
+                log.info("motors re-armed after a fault")
+            except HardwareError as exc:
+                self._rearm_failures += 1
+                self.health.error("base", f"re-arm {self._rearm_failures}/{self.opt.max_rearm_tries}: {exc}",
+                                  Health.FAULT)
+                if self._rearm_failures >= self.opt.max_rearm_tries:
+                    log.error("giving up re-arming after %d tries: deactivating", self._rearm_failures)
+                    try:
+                        self.lifecycle.deactivate("re-arm failed")
+                    except Exception as e2:
+                        log.warning("deactivate: %s", e2)
+                self._next_rearm = time.monotonic() + min(hi, lo * 2 ** (self._rearm_failures - 1))
+
+    # --- public ----------------------------------------------------------------------------------
+
+    def start(self) -> "Daemon":
+        """Configure and (unless ``options.activate`` is False) activate."""
+        try:
+            self.lifecycle.configure("start")
+        except Exception as exc:
+            self.stop()
+            raise DaemonError(f"cannot configure: {exc.__cause__ or exc}") from exc
+        if self.opt.activate:
+            try:
+                self.lifecycle.activate("start")
+            except Exception as exc:  # stay configured; the supervisor does not arm a never-active base
+                self.health.error("base", f"activate failed: {exc.__cause__ or exc}", Health.FAULT)
+                log.error("could not activate: %s", exc.__cause__ or exc)
+        return self
+
+    def stop(self, reason: str = "stop") -> None:
+        """Wheels to zero and axes IDLE first, then everything else. Idempotent."""
+        if self._stopped:
+            return
+        self._stopped = True
+        t0 = time.monotonic()
+        if self.motors is not None:
+            self.motors.disarm()  # the first thing: zero setpoints and IDLE on the bus
+        self._stop.set()
+        try:
+            self.lifecycle.shutdown(reason)
+        except Exception as exc:
+            log.warning("shutdown transition: %s", exc)
+        for t in self._threads:
+            t.join(timeout=0.5)
+        if self.motors is not None:
+            self.motors.close()
+        for s in self._subs:
+            s.close()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception as exc:
+                log.warning("zenoh close: %s", exc)
+        if self.sim is not None:
+            self.sim.close()
+        if self.bus is not None:
+            self.bus.shutdown()
+        log.info("daemon stopped in %.3f s", time.monotonic() - t0)
+
+    def wait(self, seconds: float | None = None) -> None:
+        self._stop.wait(seconds)
