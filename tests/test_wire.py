@@ -224,3 +224,16 @@ def test_fuzz_structured_mutations_only_typed_errors(name, data):
         wire.decode(name, json.dumps(obj).encode())
     except wire.WireError as exc:
         assert exc.reason in wire.REASONS
+
+
+def test_docs_name_every_key_schema_and_field():
+    """docs/wire.md is what users write subscribers from: every key, schema and field is there."""
+    from pathlib import Path
+
+    from robot import zenoh_net
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "wire.md").read_text()
+    for topic, name in zenoh_net.TOPICS.items():
+        assert f"`intentbot/<robot_id>/{topic}`" in text and f"`intentbot/{name}`" in text
+        for field_name in wire.json_schema(name)["properties"]:
+            assert f"`{field_name}`" in text or f".{field_name}`" in text, (name, field_name)
