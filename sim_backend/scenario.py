@@ -324,7 +324,7 @@ class WaypointController:
     """A performer the observer never learned: it drives through the given waypoints (field
     frame, privileged pose), at ``speed`` m/s, then stops."""
 
-    def __init__(self, waypoints, speed: float, reach_m: float = 0.1):
+    def __init__(self, waypoints, speed: float, reach_m: float = 0.04):
         self.waypoints, self.speed, self.reach_m = list(waypoints), speed, reach_m
         self.i = 0
 
