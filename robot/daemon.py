@@ -183,6 +183,9 @@ class Daemon:
         self._twist = None
         self._rearm_failures = 0
         self._next_rearm = 0.0
+        #: why the base is in safe stop (None when it is not); cleared only by a successful re-arm,
+        #: while the driver's own ``fault`` is reset at every arming attempt
+        self.base_fault: str | None = None
         self._stopped = False
 
     # --- publishing ------------------------------------------------------------------------------
@@ -285,6 +288,7 @@ class Daemon:
         self._rearm_failures = 0
         self.motors.clear_errors()
         self.motors.arm()
+        self.base_fault = None
         self.health.set("base", Health.OK, "armed")
 
     def _on_deactivate(self, _event) -> None:
@@ -296,6 +300,8 @@ class Daemon:
             self.motors.disarm()
 
     def _on_motor_fault(self, node_id, reason: str) -> None:
+        if self.lifecycle.state is State.ACTIVE:
+            self.base_fault = f"node {node_id}: {reason}" if node_id is not None else reason
         self.health.error("base", f"node {node_id}: {reason}" if node_id is not None else reason, Health.FAULT)
 
     # --- subscriptions ---------------------------------------------------------------------------
@@ -419,7 +425,9 @@ class Daemon:
             last_seq = frame.seq
             clock.begin()
             try:
-                dets, tracks = perception.process(frame)
+                # the simulation's geometric camera carries its detections (no pixels to detect in)
+                geometric = frame.meta.get("detections") if isinstance(getattr(frame, "meta", None), dict) else None
+                dets, tracks = perception.process(geometric if geometric is not None else frame)
                 self.counters["frames"] += 1
                 self.health.count("perception", "frames")
                 self.publish("perception/detections", wire.DetectionsMessage(dets, robot_id=self.robot_id))
@@ -498,10 +506,11 @@ class Daemon:
 
         lo, hi = self.opt.rearm_backoff_s
         while not self._stop.wait(0.02):
-            if self.lifecycle.state is not State.ACTIVE or self.motors.fault is None:
-                if self.motors.fault is None and self.lifecycle.state is State.ACTIVE \
-                        and self.health.state("base") is Health.FAULT:
-                    self.health.set("base", Health.OK, "recovered")
+            if self.lifecycle.state is not State.ACTIVE:
+                continue
+            if self.motors.fault is not None and self.base_fault is None:
+                self.base_fault = self.motors.fault
+            if self.base_fault is None:
                 continue
             now = time.monotonic()
             if now < self._next_rearm:
@@ -511,6 +520,7 @@ class Daemon:
                 self.motors.clear_errors()
                 self.motors.arm(timeout=0.5)
                 self._rearm_failures = 0
+                self.base_fault = None
                 self.counters["rearms"] += 1
                 self.arbiter.reset()  # zero commands on every (re-)activation
                 self.health.set("base", Health.OK, "re-armed")

@@ -1,0 +1,220 @@
+"""The daemon in sim-in-the-loop: real PyBullet world, simulated ODrive nodes on a python-can
+virtual bus, the real driver, real zenoh sessions on loopback. Faults are injected at the parts
+that would fail on a robot (a node going silent, the bus refusing frames, the camera freezing,
+the inference messages stopping) and the recovery times are printed (-s to see them)."""
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from robot import wire, zenoh_net
+from robot.config import load_config
+from robot.daemon import Daemon, DaemonOptions
+from robot.health import Health
+from robot.lifecycle import State
+from robot.safety import Mode
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from zenoh_util import endpoint, free_port  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def sim_cfg(channel: str, render: str = "geometric"):
+    cfg = load_config(None)
+    return dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, channel=channel),
+                               camera=dataclasses.replace(cfg.camera, render=render))
+
+
+def wait_for(pred, timeout: float, step: float = 0.02) -> float | None:
+    """Seconds until ``pred()`` held, or None on timeout."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if pred():
+            return time.monotonic() - t0
+        time.sleep(step)
+    return None
+
+
+class FlakyBus:
+    """Fault injection for CAN: wraps the real virtual bus; while ``failing`` every send raises
+    ``can.CanOperationError`` as a bus-off socketcan interface does (there is no kernel CAN here
+    to take a real bus off)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.failing = False
+
+    def send(self, msg, timeout=None):
+        if self.failing:
+            raise can.CanOperationError("bus-off (injected)")
+        return self.inner.send(msg, timeout)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+@pytest.fixture
+def make_daemon(can_channel):
+    made = []
+
+    def make(**kw):
+        opts = DaemonOptions(sim=True, listen=[endpoint(free_port())], **kw)
+        d = Daemon(sim_cfg(can_channel), opts).start()
+        made.append(d)
+        return d
+
+    yield make
+    for d in made:
+        d.stop()
+
+
+def commanded_zero(d) -> bool:
+    return all(s.commanded_velocity == 0.0 for s in d.motors.states())
+
+
+@pytest.mark.timeout(30)
+def test_heartbeat_lost_stops_and_rearms_when_back(make_daemon):
+    d = make_daemon()
+    assert d.lifecycle.state is State.ACTIVE
+    node = d.sim.node_bus.nodes[1]
+    node.online = False
+    t_fault = wait_for(lambda: d.base_fault is not None and d.health.state("base") is Health.FAULT, 3.0)
+    assert t_fault is not None, "heartbeat loss was not reported"
+    assert commanded_zero(d)
+    tries_before = d.counters["rearm_tries"]
+    time.sleep(0.5)
+    assert d.base_fault is not None and d.counters["rearm_tries"] > tries_before  # trying, bounded
+    assert not d.motors.armed or commanded_zero(d)
+    node.online = True
+    t_back = wait_for(lambda: d.base_fault is None and d.motors.armed and d.health.state("base") is Health.OK, 6.0)
+    assert t_back is not None, f"not re-armed: {d.base_fault} {d.counters}"
+    assert d.counters["rearms"] >= 1 and d.lifecycle.state is State.ACTIVE
+    print(f"\nheartbeat loss: fault reported after {t_fault:.3f} s, re-armed {t_back:.3f} s after the node returned")
+
+
+@pytest.mark.timeout(30)
+def test_bus_off_safe_stop_back_off_and_recovery(make_daemon):
+    flaky = {}
+
+    def wrap(bus):
+        flaky["bus"] = FlakyBus(bus)
+        return flaky["bus"]
+
+    d = make_daemon(bus_wrapper=wrap, max_rearm_tries=50)
+    bus = flaky["bus"]
+    bus.failing = True
+    t_fault = wait_for(lambda: d.base_fault is not None, 2.0)
+    assert t_fault is not None
+    time.sleep(1.0)
+    tries = d.counters["rearm_tries"]
+    assert 2 <= tries <= 8, f"back-off: {tries} tries in ~1 s"  # exponential, not a busy loop
+    assert d.motors.counters["send_failures"] > 0
+    bus.failing = False
+    t_back = wait_for(lambda: d.base_fault is None and d.motors.armed, 5.0)
+    assert t_back is not None, f"no recovery: {d.base_fault}"
+    assert all(t.is_alive() for t in d._threads), "a stage died on the CAN errors"
+    print(f"\nbus-off: safe stop after {t_fault:.3f} s, recovered {t_back:.3f} s after the bus returned")
+
+
+@pytest.mark.timeout(40)
+def test_camera_freeze_inference_pause_teleop_and_commands(make_daemon):
+    port = free_port()
+    d = make_daemon(run_inference=False)  # this test is the inference process
+    d_listen = d.opt.listen[0]
+    with zenoh_net.open_session(connect=[d_listen]) as tool:
+        intent = zenoh_net.Publisher(tool, d.robot_id, "inference/intention")
+        twist = zenoh_net.Publisher(tool, d.robot_id, "cmd/twist")
+        stop_inference = threading.Event()
+
+        def inference():
+            while not stop_inference.is_set():
+                intent.put(wire.IntentionMessage((), robot_id=d.robot_id))
+                time.sleep(0.05)
+
+        th = threading.Thread(target=inference, daemon=True)
+        th.start()
+        assert wait_for(lambda: d._mode is Mode.WATCH, 5.0) is not None, "never watched the performer"
+        # the inference stops: the base stops within the stale limit, and resumes when it is back
+        stop_inference.set()
+        th.join()
+        t_stop = wait_for(lambda: d._mode is Mode.STOP, 2.0)
+        assert t_stop is not None and t_stop < 1.0
+        assert d.arbiter.decide().reason == "inference stale"
+        stop_inference.clear()
+        th = threading.Thread(target=inference, daemon=True)
+        th.start()
+        t_resume = wait_for(lambda: d._mode is Mode.WATCH, 2.0)
+        assert t_resume is not None
+        # camera freeze: degraded, no more tracks (so nothing stale is reasoned on), then back
+        frames = d.counters["frames"]
+        d.camera.frozen = True
+        t_deg = wait_for(lambda: d.health.state("camera") is Health.DEGRADED, 2.0)
+        assert t_deg is not None
+        f0 = d.counters["frames"]
+        time.sleep(0.4)
+        assert d.counters["frames"] == f0 and f0 >= frames
+        assert wait_for(lambda: d._mode is Mode.STOP, 2.0) is not None  # the track went stale
+        d.camera.frozen = False
+        t_cam = wait_for(lambda: d.health.state("camera") is Health.OK and d.counters["frames"] > f0, 3.0)
+        assert t_cam is not None
+        # teleop: clamped, applied, expires; garbage is counted and changes nothing
+        twist.put(wire.TwistCmd(vx=5.0, ttl_s=0.3, robot_id=d.robot_id))
+        assert wait_for(lambda: d._mode is Mode.TELEOP, 1.0) is not None
+        assert abs(d._twist.vx) <= d.limits.max_linear + 1e-9
+        assert wait_for(lambda: d._mode is not Mode.TELEOP, 1.0) is not None
+        twist.put_raw(b'{"schema": "intentbot/twist_cmd", "vx": NaN}')
+        twist.put_raw(b"\x00garbage")
+        assert wait_for(lambda: sum(v for k, v in d.health.snapshot().get("commands").counters.items()) >= 2, 2.0)
+        # deactivate / activate over zenoh
+        lc = zenoh_net.Publisher(tool, d.robot_id, "cmd/lifecycle")
+        lc.put(wire.LifecycleCmd("deactivate", robot_id=d.robot_id))
+        assert wait_for(lambda: d.lifecycle.state is State.CONFIGURED and not d.motors.armed, 3.0) is not None
+        lc.put(wire.LifecycleCmd("activate", robot_id=d.robot_id))
+        assert wait_for(lambda: d.lifecycle.state is State.ACTIVE and d.motors.armed, 3.0) is not None
+        stop_inference.set()
+        th.join()
+        print(f"\ninference stop -> base stop {t_stop:.3f} s, resume {t_resume:.3f} s; "
+              f"camera freeze -> degraded {t_deg:.3f} s, recovered {t_cam:.3f} s")
+
+
+@pytest.mark.timeout(60)
+def test_sigterm_exits_cleanly_and_the_recording_replays_exactly(tmp_path, can_channel):
+    rec = tmp_path / "run.mcap"
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "robot.cli", "run", "--sim", "--record", str(rec),
+                             "--listen", endpoint(port), "--can-channel", can_channel],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        started = json.loads(proc.stdout.readline())
+        assert started["event"] == "started" and started["state"] == "active"
+        time.sleep(6.0)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=10)
+        exit_s = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert rc == 0
+    stopped = json.loads(proc.stdout.readline())
+    assert stopped["event"] == "stopped" and stopped["counters"]["frames"] > 20
+    print(f"\nSIGTERM -> exit {exit_s:.3f} s (daemon's own stop {stopped.get('stop_s')} s)")
+    from robot.recorder import has_footer, read_recording
+
+    assert has_footer(rec)
+    keys = {m.key.split("/", 2)[2] for m in read_recording(rec)}
+    assert {"perception/tracks", "inference/intention", "health", "base/state", "lifecycle"} <= keys
+    out = subprocess.run([sys.executable, "-m", "robot.cli", "replay", str(rec), "--json"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    report = json.loads(out.stdout)
+    assert out.returncode == 0, report
+    assert report["compared"] > 20 and report["differ"] == 0 and report["matching"] == report["compared"]
