@@ -182,7 +182,7 @@ def _run_can_trial(task, controller, modules, spec, layout, camera, max_time, mo
     motors = None
     try:
         sim_nodes.start()
-        robot = SimRobot(world, ROBOT, nodes, cfg)
+        robot = SimRobot(world, ROBOT, sim_nodes, geom, cfg.motors.node_ids, cfg.motors.direction)
         motors = ODriveWheelMotors.from_config(cfg, host_bus)
         motors.arm(timeout=cfg.motors.arm_timeout_s)
         ctl = _make_controller(controller, task, modules)
@@ -199,9 +199,10 @@ def _run_can_trial(task, controller, modules, spec, layout, camera, max_time, mo
             values.append(float(table[value_state(spec, view)]))
             tw = ctl.command(view) if controller == "learned" else ctl.command(state, ROBOT)
             _, speeds, _ = saturate(geom, tw)
-            motors.set_wheel_velocities([float(s) * d for s, d in zip(speeds, cfg.motors.direction)])
+            motors.set_wheel_velocities([float(x) for x in speeds])  # the driver applies [motors] direction
             for _ in range(substeps):  # SimRobot turns node velocities into the body twist each step
-                robot.step()
+                robot.update()
+                world.step(1)
             o = task_outcome(spec, world.snapshot(), ROBOT)
             if o is not None:
                 outcome = o
