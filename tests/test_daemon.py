@@ -91,7 +91,7 @@ def test_heartbeat_lost_stops_and_rearms_when_back(make_daemon):
     assert t_fault is not None, "heartbeat loss was not reported"
     assert commanded_zero(d)
     tries_before = d.counters["rearm_tries"]
-    time.sleep(0.5)
+    time.sleep(1.5)  # each try waits up to 0.5 s for the node, then backs off
     assert d.base_fault is not None and d.counters["rearm_tries"] > tries_before  # trying, bounded
     assert not d.motors.armed or commanded_zero(d)
     node.online = True
@@ -173,7 +173,11 @@ def test_camera_freeze_inference_pause_teleop_and_commands(make_daemon):
         assert wait_for(lambda: d._mode is not Mode.TELEOP, 1.0) is not None
         twist.put_raw(b'{"schema": "intentbot/twist_cmd", "vx": NaN}')
         twist.put_raw(b"\x00garbage")
-        assert wait_for(lambda: sum(v for k, v in d.health.snapshot().get("commands").counters.items()) >= 2, 2.0)
+        def rejected():
+            c = d.health.snapshot().get("commands")
+            return 0 if c is None else sum(v for k, v in c.counters.items() if k.startswith("rejected"))
+
+        assert wait_for(lambda: rejected() >= 2, 2.0) is not None
         # deactivate / activate over zenoh
         lc = zenoh_net.Publisher(tool, d.robot_id, "cmd/lifecycle")
         lc.put(wire.LifecycleCmd("deactivate", robot_id=d.robot_id))
