@@ -50,11 +50,18 @@ class World:
     """The simulated field. Units m, s, rad; poses in the field frame of :mod:`robot.field`."""
 
     def __init__(self, field: FieldSpec = FieldSpec(), layout: WorldLayout | None = None, *,
-                 time_step: float = 1.0 / 240.0, robots: tuple[str, ...] = ("performer", "observer")):
+                 time_step: float = 1.0 / 240.0, robots: tuple[str, ...] = ("performer", "observer"),
+                 robot_colors: dict[str, str] | None = None):
+        """``robot_colors``: robot name -> the object class whose colour it wears (a key of
+        :data:`robot.field.OBJECT_RGB`), for several robots of one colour class, e.g.
+        ``robots=("observer", "performer", "performer_b"), robot_colors={"performer_b": "performer"}``;
+        a robot not named wears its own name's colour. (The geometric camera names its detections
+        by robot name, so a robot with a borrowed colour is best seen by the rendered camera.)"""
         if not time_step > 0:
             raise ValueError(f"time_step must be positive, got {time_step}")
-        for name in robots:
-            if name not in OBJECT_RGB:
+        self.robot_colors = {n: (robot_colors or {}).get(n, n) for n in robots}
+        for name, cls in self.robot_colors.items():
+            if cls not in OBJECT_RGB:
                 raise ValueError(f"robot {name!r} has no colour in robot.field.OBJECT_RGB")
         self.field = field
         self.time_step = float(time_step)
@@ -127,7 +134,7 @@ class World:
         for name in self.robot_names:
             col = p.createCollisionShape(p.GEOM_CYLINDER, radius=f.robot_radius, height=f.robot_height, physicsClientId=cid)
             vis = p.createVisualShape(p.GEOM_CYLINDER, radius=f.robot_radius, length=f.robot_height,
-                                      rgbaColor=(*OBJECT_RGB[name], 1.0), physicsClientId=cid)
+                                      rgbaColor=(*OBJECT_RGB[self.robot_colors[name]], 1.0), physicsClientId=cid)
             rid = p.createMultiBody(f.robot_mass, col, vis, [0, 0, self._robot_z], physicsClientId=cid)
             # Driven by its twist: no damping to eat the command, no floor contact to brake it.
             p.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, lateralFriction=0.3,
