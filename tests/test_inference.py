@@ -98,3 +98,40 @@ def test_curved_waypoint_performer_never_learned_is_recognised(modules):
     assert sc.controller == "waypoints"
     right = sum(r.methods["value"].success for r in results)
     assert right >= 2, [(r.seed, r.methods["value"].final, r.task_done) for r in results]
+
+
+@pytest.mark.timeout(30)
+def test_node_over_zenoh_publishes_intentions_and_counts_garbage(modules):
+    """Real zenoh sessions on loopback (scouting off, explicit endpoints: tests/zenoh_util.py)."""
+    import time
+
+    from inference.node import IntentionNode
+    from robot import wire, zenoh_net
+    from zenoh_util import session_pair
+
+    with session_pair() as (robot, tool, _):
+        got = []
+        with IntentionNode(robot, "observer", modules) as node, \
+                zenoh_net.Subscriber(tool, zenoh_net.key("observer", "inference/intention"), got.append), \
+                zenoh_net.Publisher(tool, "observer", "perception/tracks") as pub:
+            time.sleep(1.0)  # let the declarations reach the other session
+            ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 14.0, 14.0)
+            for i in range(10):
+                # (stamps from 1 s: the wire reads a stamp of 0 as "not stamped" and puts its send time)
+                frame = TrackFrame(1.0 + i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball))
+                pub.put(wire.TracksMessage(frame))
+                time.sleep(1 / 30)  # the camera's rate: DROP-congestion publishers may shed a burst
+            pub.put_raw(b"{not json")
+            pub.put(wire.TracksMessage(TrackFrame(2.0, 11, 320, 240, (_perf(2, width=0.0),))))
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and (len(got) < 20 or "value:bad_track" not in node.drops):
+                time.sleep(0.05)
+            drops = node.drops
+        msgs = [r.message for r in got]
+        value = [m for m in msgs if m.method == "value"]
+        assert len(value) >= 10 and any(m.method == "transition" for m in msgs)
+        last = [m for m in value if m.observed][-1]
+        assert last.observed[0].track_id == 1
+        assert {e.module for e in last.observed[0].modules} == set(modules.names)
+        assert drops.get("not_json", 0) == 1
+        assert drops.get("value:bad_track", 0) == 1
