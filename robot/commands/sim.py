@@ -288,6 +288,7 @@ def cmd_sim(args) -> int:
             session.runner.on_step.append(performer)
         session.node_bus.start()
         session.runner.start()
+        wall0 = time.monotonic()
         log.info("simulating %s on %s:%s, nodes %s", robot, cfg.can.interface, cfg.can.channel, cfg.motors.node_ids)
         if not args.json:
             cam = "no camera" if zsession is None else \
@@ -303,11 +304,12 @@ def cmd_sim(args) -> int:
             if session.runner.error is not None:
                 raise RuntimeError(f"the simulation stopped: {session.runner.error}")
         session.runner.stop()  # the counters below are final, no frame is half-published
+        wall_s = time.monotonic() - wall0
         final = session.world.robot_pose(robot)
         nodes = {str(n): {"axis_state": node.axis_state, "velocity": node.velocity, "position": node.position}
                  for n, node in session.node_bus.nodes.items()}
         out = {"robot": robot, "interface": cfg.can.interface, "channel": cfg.can.channel,
-               "sim_time_s": round(session.world.time, 4),
+               "sim_time_s": round(session.world.time, 4), "wall_s": round(wall_s, 4),
                "start_pose": {"x": start.x, "y": start.y, "heading": start.heading},
                "final_pose": {"x": final.x, "y": final.y, "heading": final.heading},
                "moved_m": math.hypot(final.x - start.x, final.y - start.y),
