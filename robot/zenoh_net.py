@@ -135,7 +135,9 @@ def make_config(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
         except Exception as exc:  # zenoh reports parse errors as ZError or ValueError
             raise ZenohConfigError(f"zenoh config file {str(path)!r}: {exc}") from None
     else:
-        cfg = zenoh.Config()
+        # Start from a config whose scouting is off from the first byte, never from the default.
+        cfg = zenoh.Config.from_json5(json.dumps(
+            {"scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}))
     try:
         for path_, value in (extra or {}).items():
             cfg.insert_json5(path_, json.dumps(value))
