@@ -119,8 +119,9 @@ class PerceptionPublisher:
             except Exception as exc:  # a bad frame (wrong shape, dtype) is one frame lost, not the loop
                 return self._fail(ERROR, f"perception: {type(exc).__name__}: {exc}")
             try:
-                self._detections.put(wire.DetectionsMessage(dataclasses.replace(dets, stamp=stamp_wall)))
+                # tracks first: they are what inference waits for; detections are for people and logs
                 self._tracks.put(wire.TracksMessage(dataclasses.replace(tracks, stamp=stamp_wall)))
+                self._detections.put(wire.DetectionsMessage(dataclasses.replace(dets, stamp=stamp_wall)))
             except Exception as exc:  # a closed session, a NaN the wire refuses
                 return self._fail(ERROR, f"publish: {type(exc).__name__}: {exc}")
             self.counters["published"] += 1
