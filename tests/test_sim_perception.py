@@ -210,3 +210,37 @@ def test_no_id_switch_when_two_same_colour_robots_cross():
         assert len(set(ids.values())) == 2, ids
     finally:
         world.close()
+
+
+def test_performer_kinds_move_the_performer_and_nobody_else():
+    from robot.commands.sim import PerformerDriver, parse_performer
+
+    assert parse_performer("smooth:ShootBlue") == ("smooth", "ShootBlue")
+    assert parse_performer("circle") == ("circle", None)
+    for bad in ("smooth:Dance", "spin", ""):
+        with pytest.raises(ValueError):
+            parse_performer(bad)
+    with World() as world:
+        observer0 = world.robot_pose("observer")
+        circle = PerformerDriver(world, "circle")
+        p0 = world.robot_pose("performer")
+        for _ in range(240):  # 1 s
+            world.step(1)
+            circle(world)
+        p1 = world.robot_pose("performer")
+        assert 0.15 < math.dist((p0.x, p0.y), (p1.x, p1.y)) < 0.35  # 0.3 m/s on a 0.5 m circle
+        assert abs(p1.heading - p0.heading) > 0.4  # turning at 0.6 rad/s
+        assert world.robot_pose("observer") == observer0
+
+        world.reset()
+        smooth = PerformerDriver(world, "smooth", "ShootBlue")
+        for _ in range(120):
+            world.step(1)
+            smooth(world)
+        assert world.robot_twist("performer") != Twist()  # it is on its way
+        world.set_ball(-3.25, 0.0)  # a goal: the next control tick starts a new episode
+        for _ in range(9):
+            world.step(1)
+            smooth(world)
+        assert smooth.episodes == 2
+        assert world.ball_position() == pytest.approx(WorldLayout().ball, abs=0.01)

@@ -8,6 +8,7 @@
   sees the sim robot's tracks and its liveliness token.
 """
 import json
+import signal
 import subprocess
 import sys
 import threading
@@ -235,9 +236,10 @@ def test_sim_process_tracks_arrive_complete_in_order_at_30_hz(can_channel):
 @pytest.mark.rendered
 @pytest.mark.timeout(60)
 def test_monitor_json_sees_the_sim_robots_tracks_and_liveliness(can_channel):
-    """Default roles: the sim listens (here on a free port), the monitor connects."""
+    """Default roles: the sim listens (here on a free port), the monitor connects. The sim runs
+    until stopped (no --seconds) and exits cleanly on SIGINT."""
     ep = endpoint(free_port())
-    sim = _sim("--listen", ep, "--seconds", "8", "--performer", "circle", "--can-channel", can_channel)
+    sim = _sim("--listen", ep, "--performer", "circle", "--can-channel", can_channel)
     monitor = None
     try:
         banner = sim.stdout.readline()
@@ -245,7 +247,9 @@ def test_monitor_json_sees_the_sim_robots_tracks_and_liveliness(can_channel):
         monitor = subprocess.Popen([*INTENTBOT, "monitor", "--json", "--connect", ep, "--seconds", "3"], cwd=ROOT,
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         mout, merr = monitor.communicate(timeout=30)
-        sim_out, sim_err = sim.communicate(timeout=30)
+        assert sim.poll() is None  # still running
+        sim.send_signal(signal.SIGINT)
+        sim_out, sim_err = sim.communicate(timeout=20)
     finally:
         for p in (monitor, sim):
             if p is not None and p.poll() is None:
@@ -264,7 +268,7 @@ def test_monitor_json_sees_the_sim_robots_tracks_and_liveliness(can_channel):
     assert summary["keys"][TRACKS]["rate_hz"] > 20
     assert not summary["dropped"], summary["dropped"]
     final = json.loads(sim_out[sim_out.index("{"):])
-    assert final["performer"]["spec"] == "circle" and final["perception"]["published"] > 150
+    assert final["performer"]["spec"] == "circle" and final["perception"]["published"] > 80
 
 
 @pytest.mark.timeout(30)
