@@ -26,6 +26,7 @@ Image coordinates: px, (0, 0) the centre of the top-left pixel (:mod:`robot.came
 from __future__ import annotations
 
 import functools
+import logging
 import math
 
 import numpy as np
@@ -35,6 +36,7 @@ from robot.field import BALL, BLUE_GOAL, OBJECT_RGB, YELLOW_GOAL, FieldSpec
 from robot.observation import Detection, DetectionFrame, Visibility
 from sim_backend.state import WorldState
 
+log = logging.getLogger(__name__)
 __all__ = ["measure", "WorldState", "NEAR_M", "DEFAULT_MIN_AREA_PX"]
 
 #: Samples closer than this in front of the optical centre are cut off (m): the render's near plane.
@@ -176,6 +178,52 @@ def _isfinite(*xs: float) -> bool:
     return all(math.isfinite(x) for x in xs)
 
 
+# Kinds of solid, rows of the sample bank of :func:`_bank`.
+_K_BALL, _K_YELLOW, _K_BLUE, _K_TEAMMATE, _K_ROBOT = range(5)
+_ROWS = [np.arange(n)[:, None] for n in range(16)]  # row indices for fancy indexing, by object count
+
+
+@functools.lru_cache(maxsize=16)
+def _bank(f: FieldSpec) -> tuple[np.ndarray, tuple[tuple[float, float, float], ...], float, float, float]:
+    """Every solid's samples once per field, homogeneous (x, y, z, 1), as rows of a (5, N, 4) bank:
+    the ball's unit ring (cos, sin, 0, 1) in the plane of its outline; the yellow and the blue goal
+    box in the field frame (m); a teammate's and a robot's cylinder on the floor at x = y = 0 (m).
+
+    Also the goal box centres (field, m) and the radii (m) of the spheres bounding a goal box, a
+    teammate and a robot (about their reference points): the early outs test those."""
+    ring = np.stack([np.cos(_RING_ANG), np.sin(_RING_ANG), np.zeros(_N), np.ones(_N)], axis=1)
+    goals, centres = _goal_samples(f)
+    one = np.ones((_N, 1))
+    rows = [ring, np.concatenate([goals[0], one], axis=1), np.concatenate([goals[1], one], axis=1)]
+    for r, h in ((f.teammate_radius, f.teammate_height), (f.robot_radius, f.robot_height)):
+        rows.append(np.concatenate([_CYL_UNIT * (r, r, h), one], axis=1))
+    bank = np.stack(rows)
+    bank.flags.writeable = False
+    goal_r = 0.5 * math.sqrt(f.goal_depth ** 2 + f.goal_width ** 2 + f.goal_height ** 2)
+    return (bank, tuple(tuple(float(c) for c in g) for g in centres), goal_r,
+            math.hypot(f.teammate_radius, f.teammate_height / 2.0), math.hypot(f.robot_radius, f.robot_height / 2.0))
+
+
+@functools.lru_cache(maxsize=16)
+def _view(intr: Intrinsics) -> tuple[tuple[tuple[float, float, float], ...], np.ndarray, np.ndarray]:
+    """The four side planes of the image's pixel rectangle (camera frame, through the optical
+    centre; unit normals pointing into the view) and (fx, fy), (cx, cy) as arrays (px)."""
+    planes = []
+    for n in ((intr.fx, 0.0, intr.cx + 0.5), (-intr.fx, 0.0, intr.width - 0.5 - intr.cx),
+              (0.0, intr.fy, intr.cy + 0.5), (0.0, -intr.fy, intr.height - 0.5 - intr.cy)):
+        norm = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+        planes.append((n[0] / norm, n[1] / norm, n[2] / norm))
+    fxy, cxy = np.array([intr.fx, intr.fy]), np.array([intr.cx, intr.cy])
+    fxy.flags.writeable = cxy.flags.writeable = False
+    return tuple(planes), fxy, cxy
+
+
+#: Slack (m) of the bounding-sphere early outs: they only drop what the full path drops too.
+_EARLY_OUT_SLACK = 1e-9
+#: Rounding tolerance (px) of the bbox containment test of occlusion.
+_TIE_PX = 1e-9
+
+
 def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics, *,
             stamp: float | None = None, seq: int = 0, min_area_px: float = DEFAULT_MIN_AREA_PX) -> DetectionFrame:
     """What ``robot``'s camera sees in ``state``: one :class:`Detection` per object in view.
@@ -183,86 +231,177 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     ``robot`` must be in ``state.robots``; its own body is not seen. ``stamp`` defaults to
     ``state.time`` (s). Objects behind the camera, out of the image, smaller than
     ``min_area_px`` px or wholly hidden behind a nearer object are not reported; an object at a
-    non-finite position is not reported either."""
+    non-finite position is not reported either.
+
+    Speed (this runs hundreds of thousands of times in learning): the camera pose and each
+    object's bounding sphere are scalar maths; a sphere wholly behind the near plane or outside
+    one side of the view drops its object before any array is built (the full path would drop it
+    too: every sample lies in the sphere); the survivors go through one batched matmul from the
+    per-field sample bank straight into the camera frame."""
     f = state.field
     pose = state.robots[robot]
     stamp = state.time if stamp is None else stamp
-    if not _isfinite(pose.x, pose.y, pose.heading):
+    px, py, heading = pose.x, pose.y, pose.heading
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(heading)):
         return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, ())
-    eye, rot = camera_pose_in_field(pose.x, pose.y, pose.heading, mount)
-    # --- every object's samples (O, N, 3), field frame
+    bank, goal_centres, goal_r, mate_r, robot_r = _bank(f)
+    planes, fxy, cxy = _view(intr)
+    (p0x, p0y, p0z), (p1x, p1y, p1z), (p2x, p2y, p2z), (p3x, p3y, p3z) = planes
+    # --- camera pose: the rows of the field -> camera rotation (robot.camera_model), scalar
+    ch, sh = math.cos(heading), math.sin(heading)
+    cp, sp = math.cos(mount.pitch), math.sin(mount.pitch)
+    ex, ey, ez = px + ch * mount.forward, py + sh * mount.forward, mount.height
+    r0x, r0y, r0z = sh, -ch, 0.0
+    r1x, r1y, r1z = -sp * ch, -sp * sh, -cp
+    r2x, r2y, r2z = cp * ch, cp * sh, -sp
+    rot_t = [r0x, r1x, r2x, r0y, r1y, r2y, r0z, r1z, r2z]  # rot.T, row-major
+    near = NEAR_M
+    slack = _EARLY_OUT_SLACK
+
     names: list[str] = []
-    blocks: list[np.ndarray] = []
+    kinds: list[int] = []
+    mats: list[list[float]] = []  # per object: the (4, 3) map of its bank samples into the camera frame
     edges: list[np.ndarray | None] = []
-    refs: list[tuple[float, float, float]] = []
+    dist2: list[float] = []
+    unsure: list[int] = []  # objects whose samples may reach behind the near plane
+
+    def place(cx_: float, cy_: float, cz_: float, radius: float) -> tuple[float, float, float] | None:
+        """Camera-frame centre of a bounding sphere (field centre, radius m), or None if the sphere
+        lies wholly behind the near plane or outside one side of the view."""
+        dx, dy, dz = cx_ - ex, cy_ - ey, cz_ - ez
+        zc = r2x * dx + r2y * dy + r2z * dz
+        if zc + radius < near - slack:
+            return None
+        xc = r0x * dx + r0y * dy
+        yc = r1x * dx + r1y * dy + r1z * dz
+        lim = -radius - slack
+        if (p0x * xc + p0z * zc < lim or p1x * xc + p1z * zc < lim
+                or p2y * yc + p2z * zc < lim or p3y * yc + p3z * zc < lim):
+            return None
+        if zc - radius < near + slack:
+            unsure.append(len(names))
+        return xc, yc, zc
+
+    # --- the ball: its outline circle (_ball_outline, in scalar maths)
     bx, by = state.ball
-    if _isfinite(bx, by, state.ball_z):
-        ring = _ball_outline(bx, by, state.ball_z, f.ball_radius, eye)
-        if ring is not None:
-            names.append(BALL), blocks.append(ring[None]), edges.append(None), refs.append((bx, by, state.ball_z))
-    goals, goal_centres = _goal_samples(f)
-    names += [YELLOW_GOAL, BLUE_GOAL]
-    blocks.append(goals), edges.extend((_BOX_EDGES, _BOX_EDGES)), refs.extend(map(tuple, goal_centres))
-    cyl = [(n, x, y, f.teammate_radius, f.teammate_height) for n, (x, y) in state.teammates.items() if _isfinite(x, y)]
-    cyl += [(n, q.x, q.y, f.robot_radius, f.robot_height) for n, q in state.robots.items()
-            if n != robot and _isfinite(q.x, q.y)]
-    if cyl:
-        par = np.array([c[1:] for c in cyl])  # (C, 4): x, y, r, h
-        scale = np.stack([par[:, 2], par[:, 2], par[:, 3]], axis=1)[:, None, :]
-        shift = np.stack([par[:, 0], par[:, 1], np.zeros(len(cyl))], axis=1)[:, None, :]
-        blocks.append(_CYL_UNIT[None] * scale + shift)
-        for n, x, y, _r, h in cyl:
-            names.append(n), edges.append(_CYL_EDGES), refs.append((x, y, h / 2.0))
-    pts = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
-    # --- camera frame, near-plane cut, projection
-    cam = (pts - eye) @ rot.T
-    zmin = cam[..., 2].min(axis=1)
-    usable = zmin >= NEAR_M
-    cut = np.zeros(len(names), dtype=bool)
-    for i in np.flatnonzero(~usable & (cam[..., 2].max(axis=1) >= NEAR_M)):
-        fixed = _near_cut(cam[i], edges[i])
-        if fixed is not None:
-            cam[i], cut[i], usable[i] = fixed, True, True
-    inv_z = 1.0 / np.where(usable[:, None], cam[..., 2], 1.0)
-    uv = cam[..., :2] * inv_z[..., None]
-    uv *= (intr.fx, intr.fy)
-    uv += (intr.cx, intr.cy)
+    bz = state.ball_z
+    rb = f.ball_radius
+    if math.isfinite(bx) and math.isfinite(by) and math.isfinite(bz):
+        dx, dy, dz = ex - bx, ey - by, ez - bz
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > rb * rb * 1.0001 and place(bx, by, bz, rb) is not None:
+            k = rb * rb / d2
+            rho = rb * math.sqrt(1.0 - k)
+            inv = 1.0 / math.sqrt(d2)
+            ax, ay, az = dx * inv, dy * inv, dz * inv
+            hxy = math.hypot(ax, ay)
+            e1 = (ay / hxy, -ax / hxy, 0.0) if hxy > 1e-6 else (1.0, 0.0, 0.0)
+            e2 = (ay * e1[2] - az * e1[1], az * e1[0] - ax * e1[2], ax * e1[1] - ay * e1[0])
+            # ring centre relative to the eye: (ball + d k) - eye = -d (1 - k)
+            tx, ty, tz = -dx * (1.0 - k), -dy * (1.0 - k), -dz * (1.0 - k)
+            mats.append([rho * (r0x * e1[0] + r0y * e1[1] + r0z * e1[2]), rho * (r1x * e1[0] + r1y * e1[1] + r1z * e1[2]),
+                         rho * (r2x * e1[0] + r2y * e1[1] + r2z * e1[2]),
+                         rho * (r0x * e2[0] + r0y * e2[1] + r0z * e2[2]), rho * (r1x * e2[0] + r1y * e2[1] + r1z * e2[2]),
+                         rho * (r2x * e2[0] + r2y * e2[1] + r2z * e2[2]),
+                         0.0, 0.0, 0.0,
+                         r0x * tx + r0y * ty + r0z * tz, r1x * tx + r1y * ty + r1z * tz, r2x * tx + r2y * ty + r2z * tz])
+            names.append(BALL), kinds.append(_K_BALL), edges.append(None)
+            dist2.append((bx - ex) ** 2 + (by - ey) ** 2 + (bz - ez) ** 2)
+    # --- the goals: fixed samples in the field frame
+    tx, ty, tz = -ex, -ey, -ez
+    eye_cam = [r0x * tx + r0y * ty, r1x * tx + r1y * ty + r1z * tz, r2x * tx + r2y * ty + r2z * tz]
+    for name, kind, (gx, gy, gz) in ((YELLOW_GOAL, _K_YELLOW, goal_centres[0]), (BLUE_GOAL, _K_BLUE, goal_centres[1])):
+        if place(gx, gy, gz, goal_r) is not None:
+            mats.append(rot_t + eye_cam)
+            names.append(name), kinds.append(kind), edges.append(_BOX_EDGES)
+            dist2.append((gx - ex) ** 2 + (gy - ey) ** 2 + (gz - ez) ** 2)
+    # --- teammates, then the other robots: the bank's cylinder shifted to (x, y)
+    cyl = [(n, x, y, _K_TEAMMATE, mate_r, f.teammate_height) for n, (x, y) in state.teammates.items()]
+    cyl += [(n, q.x, q.y, _K_ROBOT, robot_r, f.robot_height) for n, q in state.robots.items() if n != robot]
+    for name, x, y, kind, radius, h in cyl:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        c = place(x, y, h / 2.0, radius)
+        if c is None:
+            continue
+        tx, ty = x - ex, y - ey
+        mats.append(rot_t + [r0x * tx + r0y * ty, r1x * tx + r1y * ty + r1z * tz, r2x * tx + r2y * ty + r2z * tz])
+        names.append(name), kinds.append(kind), edges.append(_CYL_EDGES)
+        dist2.append(tx * tx + ty * ty + (h / 2.0 - ez) ** 2)
+    if not names:
+        return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, ())
+    # --- camera frame: one batched matmul; the near-plane cut only where a sphere reaches it
+    cam = np.matmul(bank[kinds], np.array(mats).reshape(len(names), 4, 3))
+    cut = [False] * len(names)
+    if unsure:
+        drop = []
+        for i in unsure:
+            z = cam[i, :, 2]
+            if z.min() >= near:
+                continue
+            fixed = _near_cut(cam[i], edges[i]) if z.max() >= near else None
+            if fixed is None:
+                drop.append(i)
+            else:
+                cam[i], cut[i] = fixed, True
+        if drop:
+            keep = [i for i in range(len(names)) if i not in drop]
+            if not keep:
+                return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, ())
+            cam = cam[keep]
+            names, edges, dist2, cut = ([s[i] for i in keep] for s in (names, edges, dist2, cut))
+    n_obj = len(names)
+    uv = cam[:, :, :2] / cam[:, :, 2:3]
+    uv *= fxy
+    uv += cxy
     # --- convex hull: the extreme sample in each direction, in angular order
-    idx = np.argmax(uv @ _DIRS, axis=1)  # (O, M)
-    rows = np.arange(len(names))[:, None]
-    hu, hv = uv[rows, idx, 0], uv[rows, idx, 1]
-    umin, umax, vmin, vmax = hu.min(axis=1), hu.max(axis=1), hv.min(axis=1), hv.max(axis=1)
+    hull = uv[_ROWS[n_obj] if n_obj < len(_ROWS) else np.arange(n_obj)[:, None], np.argmax(uv @ _DIRS, axis=1)]
+    hnext = hull[:, _NEXT_M]
+    cross = hull[:, :, 0] * hnext[:, :, 1] - hnext[:, :, 0] * hull[:, :, 1]
+    table = np.concatenate([hull.min(axis=1), hull.max(axis=1), cross.sum(axis=1)[:, None],
+                            ((hull + hnext) * cross[:, :, None]).sum(axis=1)], axis=1).tolist()
     lo_u, hi_u, lo_v, hi_v = -0.5, intr.width - 0.5, -0.5, intr.height - 0.5
-    inside = (umin >= lo_u) & (umax <= hi_u) & (vmin >= lo_v) & (vmax <= hi_v)
-    area, cu, cv = _shoelace(hu, hv, _NEXT_M)
+    box: list[list[float] | None] = [None] * n_obj  # umin, umax, vmin, vmax, area, cu, cv
+    inside = [False] * n_obj
+    border: list[int] = []
+    for i, (umin, vmin, umax, vmax, a2, mu, mv) in enumerate(table):
+        if umin >= lo_u and umax <= hi_u and vmin >= lo_v and vmax <= hi_v:
+            inside[i] = True
+            if a2 != 0.0:
+                box[i] = [umin, umax, vmin, vmax, abs(a2) * 0.5, mu / (3.0 * a2), mv / (3.0 * a2)]
+            else:
+                box[i] = [umin, umax, vmin, vmax, 0.0, math.nan, math.nan]
+        elif umax > lo_u and umin < hi_u and vmax > lo_v and vmin < hi_v:
+            border.append(i)
     polys = {}
-    border = np.flatnonzero(~inside & usable & (umax > lo_u) & (umin < hi_u) & (vmax > lo_v) & (vmin < hi_v))
-    if border.size:  # only silhouettes cut by the border need clipping, only at the sides they cross
-        pu, pv = hu[border], hv[border]
+    if border:  # only silhouettes cut by the border need clipping, only at the sides they cross
+        pu, pv = hull[border, :, 0], hull[border, :, 1]
         for axis, bound, below in ((0, lo_u, False), (0, hi_u, True), (1, lo_v, False), (1, hi_v, True)):
             c = pu if axis == 0 else pv
             if np.any(c > bound) if below else np.any(c < bound):
                 pu, pv = _clip_half(pu, pv, axis, bound, below)
-        area[border], cu[border], cv[border] = _shoelace(pu, pv)
-        umin[border], umax[border], vmin[border], vmax[border] = pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1)
+        area, cu, cv = _shoelace(pu, pv)
+        clipped = np.stack([pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1), area, cu, cv], axis=1).tolist()
         for k, i in enumerate(border):
-            polys[int(i)] = (pu[k], pv[k])
-    in_view = inside.copy()
-    in_view[border] = True
-    seen = usable & in_view & (area >= min_area_px)
-    left, right, top, bottom = np.ceil(umin), np.floor(umax), np.ceil(vmin), np.floor(vmax)
-    seen &= (right >= left) & (bottom >= top) & np.isfinite(area)
+            box[i] = clipped[k]
+            polys[i] = (pu[k], pv[k])
+    # --- seen: big enough and covering at least one pixel centre
+    seen = []
+    for i, b in enumerate(box):
+        if b is None:
+            continue
+        a = b[4]
+        if a >= min_area_px and math.isfinite(a):
+            left, right, top, bottom = math.ceil(b[0]), math.floor(b[1]), math.ceil(b[2]), math.floor(b[3])
+            if right >= left and bottom >= top:
+                b += (left, right, top, bottom)
+                seen.append(i)
     # --- occlusion, nearest first
-    ex, ey, ez = (float(c) for c in eye)
-    order = sorted(range(len(names)), key=lambda i: (refs[i][0] - ex) ** 2 + (refs[i][1] - ey) ** 2 + (refs[i][2] - ez) ** 2)
-    seen_l, inside_l, cut_l = seen.tolist(), inside.tolist(), cut.tolist()
-    box = np.stack([umin, umax, vmin, vmax, left, right, top, bottom, area, cu, cv], axis=1).tolist()
+    seen.sort(key=dist2.__getitem__)
     kept: list[int] = []
     out: list[tuple[int, Detection]] = []
-    for i in order:
-        if not seen_l[i]:
-            continue
-        vis = Visibility.FULL if (inside_l[i] and not cut_l[i]) else Visibility.PARTIAL
+    for i in seen:
+        vis = Visibility.FULL if (inside[i] and not cut[i]) else Visibility.PARTIAL
         hidden = False
         bi = box[i]
         for j in kept:
@@ -270,16 +409,19 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
             if bi[1] < bj[0] or bi[0] > bj[1] or bi[3] < bj[2] or bi[2] > bj[3]:
                 continue  # bboxes apart
             vis = Visibility.PARTIAL
-            if bi[0] >= bj[0] and bi[1] <= bj[1] and bi[2] >= bj[2] and bi[3] <= bj[3]:
-                pu, pv = polys.get(i, (hu[i], hv[i]))
-                if _inside_convex(hu[j], hv[j], pu, pv):
+            # Contained bboxes (to 1e-9 px: two silhouettes clipped at one border share its line,
+            # up to rounding) are the only candidates for wholly hidden.
+            if (bi[0] >= bj[0] - _TIE_PX and bi[1] <= bj[1] + _TIE_PX and bi[2] >= bj[2] - _TIE_PX
+                    and bi[3] <= bj[3] + _TIE_PX):
+                pu_i, pv_i = polys.get(i) or (hull[i, :, 0], hull[i, :, 1])
+                if _inside_convex(hull[j, :, 0], hull[j, :, 1], pu_i, pv_i):
                     hidden = True
                     break
         if hidden:
             continue
         kept.append(i)
-        l, r, t, b = int(bi[4]), int(bi[5]), int(bi[6]), int(bi[7])
-        out.append((i, Detection(names[i], bi[9], bi[10], float(b), (l, t, r - l + 1, b - t + 1), bi[8], vis)))
+        l, r, t, b = bi[7], bi[8], bi[9], bi[10]
+        out.append((i, Detection(names[i], bi[5], bi[6], float(b), (l, t, r - l + 1, b - t + 1), bi[4], vis)))
     out.sort(key=lambda d: d[0])  # stable order: ball, goals, teammates, robots
     return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, tuple(d for _, d in out))
 
