@@ -53,7 +53,7 @@ def sigterm_to_zero(repeats: int = 5) -> tuple[list[float], list[float]]:
         cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, channel=channel),
                                   camera=dataclasses.replace(cfg.camera, render="geometric"))
         d = Daemon(cfg, DaemonOptions(sim=True, listen=[f"tcp/127.0.0.1:{free_port()}"],
-                                      performer_twist=(0.0, 0.0))).start()
+                                      performer="still")).start()
         listener = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         # teleop so the wheels are really turning when the signal comes
         from robot.safety import validate_twist

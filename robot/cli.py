@@ -11,7 +11,7 @@ import logging
 import sys
 
 #: Modules under robot.commands, in the order ``intentbot --help`` lists them.
-COMMAND_MODULES = ("demo", "base", "sim", "monitor", "calibrate", "learn", "bench", "run", "replay")
+COMMAND_MODULES = ("demo", "base", "sim", "monitor", "calibrate", "learn", "bench", "run", "infer", "replay")
 
 log = logging.getLogger("intentbot")
 

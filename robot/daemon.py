@@ -3,13 +3,17 @@
 
 Threads (each stage measures its own CPU time with ``time.thread_time`` for the benchmark):
 
-* **perception**: reads the newest camera frame (never older than ``camera.max_age_s``), detects
-  and tracks, publishes ``perception/detections`` and ``perception/tracks``. A frozen or failing
-  camera makes it publish nothing (health ``camera`` degraded): inference pauses instead of
-  reasoning on stale frames, and the arbiter's stale-message rule stops the base.
-* **inference**: subscribes ``perception/tracks`` over zenoh (so an inference process elsewhere
-  is the same thing), steps :class:`inference.intention.IntentionEngine` on every track frame in
-  order, publishes ``inference/intention``.
+* **perception**: :class:`perception.publisher.PerceptionPublisher` on the newest camera frame
+  (never older than ``camera.max_age_s``): detects, tracks, publishes ``perception/tracks`` and
+  ``perception/detections`` with wall-clock stamps (``time.time()``, the clock of ``sent``). A
+  frozen or failing camera makes it publish nothing (health ``camera`` degraded): inference
+  pauses instead of reasoning on stale frames, and the arbiter's stale-message rule stops the base.
+* **inference** (``options.inference``): ``"internal"`` runs :class:`inference.node.IntentionNode`
+  in this process on this zenoh session (tracks in over zenoh, intentions out), ``"external"``
+  leaves it to another process (``intentbot infer``, on this machine or another) and only
+  consumes its ``inference/intention`` messages. Either way one implementation: the node's
+  engine and message code, built from the config by :func:`inference_parameters`, which
+  ``intentbot replay`` uses too.
 * **control** (50 Hz): the :class:`robot.safety.BaseArbiter` decides teleop > watch > stop; the
   twist goes through the kinematics (saturated) to the wheel motors while the life cycle is
   active. Publishes ``base/state`` (10 Hz), ``health`` (2 Hz).
@@ -18,6 +22,13 @@ Threads (each stage measures its own CPU time with ``time.thread_time`` for the 
   it deactivates and waits for an operator's ``activate``.
 
 Commands arrive on ``intentbot/<id>/cmd/**`` and are validated by :mod:`robot.safety`.
+
+Recording (``options.record``): one subscriber on ``intentbot/<id>/**`` writes every sample with a
+known schema to MCAP as it travelled (the daemon's own messages, an external inference node's
+intentions, operators' commands), so a recording holds what the network saw.
+
+The life cycle state is published on every transition and once a second (a monitor that starts
+late still learns it).
 
 Stopping (:meth:`Daemon.stop`, on SIGTERM/SIGINT): the wheels are commanded to zero and the axes
 to IDLE first, then threads, recording and zenoh sessions are closed.
@@ -40,6 +51,7 @@ log = logging.getLogger(__name__)
 CONTROL_HZ = 50.0
 BASE_STATE_HZ = 10.0
 HEALTH_HZ = 2.0
+LIFECYCLE_HZ = 1.0
 
 
 class DaemonError(RuntimeError):
@@ -49,10 +61,12 @@ class DaemonError(RuntimeError):
 @dataclass
 class DaemonOptions:
     """How to run: ``sim`` embeds the PyBullet world and simulated nodes; ``listen``/``connect``
-    zenoh endpoints; ``record`` an MCAP path; ``activate`` arm at start; ``run_inference`` in
-    this process (False: another process publishes intentions); ``bus_wrapper`` wraps the motor
-    bus (fault injection in tests); ``performer_twist`` the scripted performer's twist in the sim
-    (vx m/s, wz rad/s)."""
+    zenoh endpoints; ``record`` an MCAP path; ``activate`` arm at start; ``inference``
+    "internal" (the intention node in this process), "external" (another process publishes
+    intentions: ``intentbot infer``); ``inference_methods`` the node's methods ("value", and
+    "transition" for the baseline); ``bus_wrapper`` wraps the motor bus (fault injection in
+    tests); ``performer`` how the simulated performer moves (``smooth:TASK``, ``circle``,
+    ``still``: :func:`robot.commands.sim.parse_performer`)."""
 
     sim: bool = True
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
@@ -60,13 +74,24 @@ class DaemonOptions:
     zenoh_config: str | None = None
     record: str | None = None
     activate: bool = True
-    run_inference: bool = True
+    inference: str = "internal"
+    inference_methods: tuple[str, ...] = ("value",)
     bus_wrapper: Callable[[Any], Any] | None = None
     watchdog_timeout_s: float = 0.2
     max_rearm_tries: int = 8
     rearm_backoff_s: tuple[float, float] = (0.1, 2.0)
-    performer_twist: tuple[float, float] = (0.15, 0.25)
+    performer: str = "smooth:ShootBlue"
     realtime_factor: float = 1.0
+
+
+class _CallableClock:
+    """A :class:`robot.hal.Clock` over a function returning seconds."""
+
+    def __init__(self, fn: Callable[[], float]):
+        self._fn = fn
+
+    def now(self) -> float:
+        return self._fn()
 
 
 class LatestFrame:
@@ -77,6 +102,7 @@ class LatestFrame:
     def __init__(self, width: int, height: int, clock: Callable[[], float]):
         self.width, self.height = width, height
         self._clock = clock
+        self.clock = _CallableClock(clock)  # what PerceptionPublisher reads frame ages on
         self._frame = None
         self._lock = threading.Lock()
         self.frozen = False
@@ -106,29 +132,30 @@ class LatestFrame:
         pass
 
 
-def intention_message(estimates, seq: int, stamp: float, robot_id: str):
-    """The wire :class:`robot.wire.IntentionMessage` of one engine step."""
-    from robot import wire
-    from robot.field import PERFORMER
+def inference_parameters(cfg) -> dict:
+    """The keyword arguments of the intention engine for a config: the learned modules (the
+    config's artifact, or the shipped one), beta and the observer's own camera. The daemon's
+    in-process node, ``intentbot infer`` and ``intentbot replay`` all build from this, so a
+    replay steps exactly the engine that ran."""
+    from inference.artifact import load_artifact
 
-    observed = tuple(
-        wire.ObservedIntention(
-            track_id=int(e.track_id), name=PERFORMER,
-            modules=tuple(wire.ModuleEstimate(m, None if e.values.get(m) is None else float(e.values[m]),
-                                              float(e.g.get(m, 0.0))) for m in sorted(e.g)),
-            candidates=tuple(e.candidates), intention=e.intention)
-        for e in estimates)
-    return wire.IntentionMessage(observed, method="value", seq=int(seq), stamp=float(stamp), robot_id=robot_id)
+    return {"modules": load_artifact(cfg.inference.artifact or None), "beta": cfg.inference.beta,
+            "mount": cfg.mount(), "intr": cfg.intrinsics()}
 
 
 def make_engine(cfg):
-    """The intention engine the daemon and ``intentbot replay`` both use (same artifact, same
-    parameters: replay must reproduce the daemon exactly)."""
-    from inference.artifact import load_artifact
+    """The proposed method's engine (:class:`inference.intention.IntentionEngine`) for ``cfg``."""
     from inference.intention import IntentionEngine
 
-    modules = load_artifact(cfg.inference.artifact or None)
-    return IntentionEngine(modules, beta=cfg.inference.beta, mount=cfg.mount(), intr=cfg.intrinsics())
+    return IntentionEngine(**inference_parameters(cfg))
+
+
+def make_node(session, cfg, methods=("value",)):
+    """The intention node (:class:`inference.node.IntentionNode`) for ``cfg`` on ``session``:
+    subscribes ``intentbot/<id>/perception/tracks``, publishes ``.../inference/intention``."""
+    from inference.node import IntentionNode
+
+    return IntentionNode(session, cfg.robot.id, methods=tuple(methods), **inference_parameters(cfg))
 
 
 class StageClock:
@@ -169,7 +196,7 @@ class Daemon:
         self._threads: list[threading.Thread] = []
         self.stage_cpu = {"perception": StageClock(), "inference": StageClock(), "control": StageClock()}
         self.counters: dict[str, int] = {"frames": 0, "stale_frames": 0, "intentions": 0, "control_ticks": 0,
-                                         "rearm_tries": 0, "rearms": 0, "setpoint_errors": 0}
+                                         "rearm_tries": 0, "rearms": 0, "setpoint_errors": 0, "recorded": 0}
         self.session = None
         self.recorder = None
         self.sim = None
@@ -177,6 +204,11 @@ class Daemon:
         self.motors = None
         self.bus = None
         self._pubs: dict[str, Any] = {}
+        self.perception = None  # the PerceptionPublisher
+        self.node = None  # the in-process IntentionNode (inference "internal")
+        self.performer = None  # the simulation's PerformerDriver
+        self._last_intention = None  # time.monotonic() of the last "value" intention message
+        self._record_sub = None
         self._subs: list[Any] = []
         self._pub_lock = threading.Lock()
         self._mode = Mode.STOP
@@ -198,9 +230,7 @@ class Daemon:
             return
         try:
             with self._pub_lock:
-                payload = pub.put(msg)
-            if self.recorder is not None:
-                self.recorder.record(pub.key, pub.schema, payload)
+                pub.put(msg)  # recorded by the tap on intentbot/<id>/** (see _record_sample)
         except Exception as exc:  # a wire/zenoh error on one message must not stop a stage
             self.health.error("zenoh", f"publish {topic}: {exc}")
 
@@ -211,6 +241,26 @@ class Daemon:
             wire.LifecycleState(event.state.value), wire.LifecycleState(event.previous.value),
             wire.LifecycleTransition(event.transition.value), event.reason, robot_id=self.robot_id))
 
+    def _publish_lifecycle_state(self) -> None:
+        """The current state again (1 Hz): the last transition that led to it."""
+        history = self.lifecycle.history
+        if history:
+            self._publish_lifecycle(history[-1])
+
+    def _record_sample(self, sample) -> None:
+        """The recording tap: every sample on ``intentbot/<id>/**`` with a known schema, as sent."""
+        from robot import zenoh_net
+
+        key = str(sample.key_expr)
+        schema = zenoh_net.schema_for_key(key)
+        if schema is None or self.recorder is None:
+            return
+        try:
+            self.recorder.record(key, schema, sample.payload.to_bytes())
+            self.counters["recorded"] += 1
+        except Exception as exc:  # a full disk must not stop the robot: counted in health
+            self.health.error("recorder", str(exc))
+
     # --- life cycle hooks ------------------------------------------------------------------------
 
     def _on_configure(self, _event) -> None:
@@ -220,25 +270,34 @@ class Daemon:
             from robot.recorder import Recorder
 
             self.recorder = Recorder(self.opt.record)
+        if self.opt.inference not in ("internal", "external"):
+            raise DaemonError(f"inference must be 'internal' or 'external', got {self.opt.inference!r}")
         cfg_z = zenoh_net.make_config(self.cfg.zenoh.mode, self.opt.listen, self.opt.connect,
                                       self.opt.zenoh_config or self.cfg.zenoh.config_file or None)
         self.session = zenoh_net.open_session(cfg_z)
         self._alive = zenoh_net.declare_alive(self.session, self.robot_id)
-        for topic in ("perception/detections", "perception/tracks", "inference/intention", "health",
-                      "base/state", "lifecycle"):
+        if self.recorder is not None:
+            self._record_sub = self.session.declare_subscriber(f"{zenoh_net.ROOT}/{self.robot_id}/**",
+                                                               self._record_sample)
+        for topic in ("health", "base/state", "lifecycle"):
             self._pubs[topic] = zenoh_net.Publisher(self.session, self.robot_id, topic)
         self._open_hardware()
+        from perception.pipeline import Perception
+        from perception.publisher import PerceptionPublisher
+
+        self.perception = PerceptionPublisher(self.session, self.robot_id, self.camera, Perception.from_config(self.cfg),
+                                              self.cfg.camera.fps, max_age=self.cfg.camera.max_age_s)
         self._subs.append(zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "inference/intention"),
                                                self._on_intention, on_drop=self._on_drop))
         self._subs.append(zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "perception/tracks"),
                                                self._on_tracks_for_base, on_drop=self._on_drop))
         self._cmd_sub = self.session.declare_subscriber(f"{zenoh_net.ROOT}/{self.robot_id}/cmd/**", self._on_command)
-        if self.opt.run_inference:
-            self.engine = make_engine(self.cfg)
-            self._tracks_in = zenoh_net.Subscriber(self.session, zenoh_net.key(self.robot_id, "perception/tracks"),
-                                                   on_drop=self._on_drop, maxsize=300)
-            self._subs.append(self._tracks_in)
-            self._spawn("inference", self._inference_loop)
+        if self.opt.inference == "internal":
+            self.node = make_node(self.session, self.cfg, self.opt.inference_methods)
+            self._time_node(self.node)
+            self.health.set("inference", Health.OK, "in-process node")
+        else:
+            self.health.set("inference", Health.DEGRADED, "waiting for an external node's intentions")
         self._spawn("perception", self._perception_loop)
         self._spawn("control", self._control_loop)
         self._spawn("supervisor", self._supervisor_loop)
@@ -266,9 +325,13 @@ class Daemon:
             cam_cls = RenderedCamera if cfg.camera.render == "rendered" else GeometricCamera
             self.sim.camera = cam_cls(world, self.robot_id, intr, cfg.mount(), fps=cfg.camera.fps)
             self.sim.frame_callbacks.append(self.camera.push)
-            vx, wz = self.opt.performer_twist
+            from robot.commands.sim import PerformerDriver, parse_performer
+
+            kind, task = parse_performer(self.opt.performer)
             if "performer" in world.robot_names and self.robot_id != "performer":
-                world.set_robot_twist("performer", Twist(vx, 0.0, wz))  # a scripted performer, driving an arc
+                # the performer does a task by itself (intentbot sim's driver), on the runner thread
+                self.performer = PerformerDriver(world, kind, task, rate_hz=cfg.camera.fps)
+                self.sim.runner.on_step.append(self.performer)
             self.sim.node_bus.start()
             self.sim.runner.start()
         else:
@@ -310,7 +373,24 @@ class Daemon:
         self.health.count("zenoh", f"dropped_{reason}")
 
     def _on_intention(self, rec) -> None:
+        if rec.message.method != "value":
+            return  # the baseline's messages are for comparison, not evidence the chain is alive
+        self.counters["intentions"] += 1
+        self._last_intention = time.monotonic()
         self.arbiter.on_intention()
+
+    def _time_node(self, node) -> None:
+        """Count the in-process node's CPU time in the ``inference`` stage (its own thread)."""
+        step, clock = node.step, self.stage_cpu["inference"]
+
+        def timed(frame):
+            clock.begin()
+            try:
+                step(frame)
+            finally:
+                clock.end()
+
+        node.step = timed
 
     def _on_tracks_for_base(self, rec) -> None:
         from inference.view import azimuth_of_column
@@ -332,10 +412,6 @@ class Daemon:
         key = str(sample.key_expr)
         topic = key.split("/", 2)[-1]
         payload = sample.payload.to_bytes()
-        if self.recorder is not None:
-            schema = {"cmd/twist": "twist_cmd", "cmd/lifecycle": "lifecycle_cmd", "cmd/estop": "estop_cmd"}.get(topic)
-            if schema:
-                self.recorder.record(key, schema, payload)
         try:
             if topic == "cmd/twist":
                 if self.arbiter.on_teleop_payload(payload) is None:
@@ -391,14 +467,10 @@ class Daemon:
             self.health.error(name, f"crashed: {exc}", Health.FAULT)
 
     def _perception_loop(self) -> None:
-        from perception.pipeline import Perception
-        from robot import wire
-        from robot.hal import CameraError, StaleFrameError
+        from perception.publisher import ERROR, NO_FRAME, PUBLISHED, STALE
 
-        perception = Perception.from_config(self.cfg)
+        pub = self.perception
         period = 1.0 / self.cfg.camera.fps
-        max_age = self.cfg.camera.max_age_s
-        last_seq = None
         clock = self.stage_cpu["perception"]
         next_t = time.monotonic()
         self.health.set("camera", Health.OK)
@@ -409,47 +481,23 @@ class Daemon:
                 self._stop.wait(delay)
             else:
                 next_t = time.monotonic()
-            try:
-                frame = self.camera.read_latest(max_age=max_age)
-            except StaleFrameError as exc:
-                self.counters["stale_frames"] += 1
-                self.health.error("camera", str(exc))
-                continue
-            except CameraError as exc:
-                self.health.error("camera", str(exc))
-                continue
-            if frame.seq == last_seq:
-                continue
-            if self.health.state("camera") is not Health.OK:
-                self.health.set("camera", Health.OK, "frames again")
-            last_seq = frame.seq
             clock.begin()
             try:
-                # the simulation's geometric camera carries its detections (no pixels to detect in)
-                geometric = frame.meta.get("detections") if isinstance(getattr(frame, "meta", None), dict) else None
-                dets, tracks = perception.process(geometric if geometric is not None else frame)
+                outcome = pub.step()
+            finally:
+                clock.end()
+            if outcome == PUBLISHED:
                 self.counters["frames"] += 1
                 self.health.count("perception", "frames")
-                self.publish("perception/detections", wire.DetectionsMessage(dets, robot_id=self.robot_id))
-                self.publish("perception/tracks", wire.TracksMessage(tracks, robot_id=self.robot_id))
-            finally:
-                clock.end()
-
-    def _inference_loop(self) -> None:
-        clock = self.stage_cpu["inference"]
-        self.health.set("inference", Health.OK)
-        while not self._stop.is_set():
-            rec = self._tracks_in.get(timeout=0.1)
-            if rec is None:
-                continue
-            clock.begin()
-            try:
-                frame = rec.message.frame
-                estimates = self.engine.step(frame)
-                self.counters["intentions"] += 1
-                self.publish("inference/intention", intention_message(estimates, frame.seq, frame.stamp, self.robot_id))
-            finally:
-                clock.end()
+                if self.health.state("camera") is not Health.OK:
+                    self.health.set("camera", Health.OK, "frames again")
+            elif outcome == STALE:
+                self.counters["stale_frames"] += 1
+                self.health.error("camera", pub.last_error or "stale frame")
+            elif outcome == NO_FRAME:
+                self.health.error("camera", "no frame")
+            elif outcome == ERROR:
+                self.health.error("perception", pub.last_error or "error")
 
     def _control_loop(self) -> None:
         from robot import wire
@@ -460,7 +508,7 @@ class Daemon:
         t0 = time.monotonic()
         k = 0
         clock = self.stage_cpu["control"]
-        next_state = next_health = 0.0
+        next_state = next_health = next_lifecycle = 0.0
         while not self._stop.is_set():
             k += 1
             delay = t0 + k * period - time.monotonic()
@@ -496,9 +544,25 @@ class Daemon:
                     self.health.gauge("arbiter", "mode_" + decision.mode.value, 1)
                 if now >= next_health:
                     next_health = now + 1.0 / HEALTH_HZ
+                    self._inference_health(now)
                     self.publish("health", self.health.message(self.robot_id))
+                if now >= next_lifecycle:
+                    next_lifecycle = now + 1.0 / LIFECYCLE_HZ
+                    self._publish_lifecycle_state()
             finally:
                 clock.end()
+
+    def _inference_health(self, now: float) -> None:
+        """OK while intentions arrive; degraded when they stop (the arbiter stops the base then)."""
+        if self._last_intention is None:
+            return
+        age = now - self._last_intention
+        state = self.health.state("inference")
+        if age > self.limits.stale_after_s:
+            if state is Health.OK:
+                self.health.error("inference", f"no intention messages for {age:.1f} s")
+        elif state is not Health.OK:
+            self.health.set("inference", Health.OK, "intentions again")
 
     def _supervisor_loop(self) -> None:
         """Re-arm after a motor fault, with back-off and a bounded number of tries."""
@@ -571,8 +635,19 @@ class Daemon:
             t.join(timeout=0.5)
         if self.motors is not None:
             self.motors.close()
+        for part in (self.node, self.perception):
+            if part is not None:
+                try:
+                    part.close()
+                except Exception as exc:
+                    log.warning("closing %s: %s", type(part).__name__, exc)
         for s in self._subs:
             s.close()
+        if self._record_sub is not None:
+            try:
+                self._record_sub.undeclare()
+            except Exception:  # gone with the session
+                pass
         if self.recorder is not None:
             self.recorder.close()
         if self.session is not None:

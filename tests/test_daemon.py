@@ -128,7 +128,7 @@ def test_bus_off_safe_stop_back_off_and_recovery(make_daemon):
 @pytest.mark.timeout(40)
 def test_camera_freeze_inference_pause_teleop_and_commands(make_daemon):
     port = free_port()
-    d = make_daemon(run_inference=False)  # this test is the inference process
+    d = make_daemon(inference="external")  # this test is the inference process
     d_listen = d.opt.listen[0]
     with zenoh_net.open_session(connect=[d_listen]) as tool:
         intent = zenoh_net.Publisher(tool, d.robot_id, "inference/intention")
@@ -222,3 +222,46 @@ def test_sigterm_exits_cleanly_and_the_recording_replays_exactly(tmp_path, can_c
     report = json.loads(out.stdout)
     assert out.returncode == 0, report
     assert report["compared"] > 20 and report["differ"] == 0 and report["matching"] == report["compared"]
+
+
+@pytest.mark.timeout(40)
+def test_external_inference_process_dies_base_stops_and_resumes_when_it_returns(make_daemon):
+    """`intentbot infer` as its own process: while it runs the observer watches the performer; it
+    is SIGKILLed: the base stops (inference stale) and health says so; a new one: watching again."""
+    d = make_daemon(inference="external")
+    argv = [sys.executable, "-m", "robot.cli", "infer", "--connect", d.opt.listen[0]]
+
+    def start_node():
+        p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert json.loads(p.stdout.readline())["event"] == "started"
+        return p
+
+    node = start_node()
+    try:
+        assert wait_for(lambda: d._mode is Mode.WATCH, 8.0) is not None, f"never watched: {d.counters}"
+        n0 = d.counters["intentions"]
+        assert wait_for(lambda: d.counters["intentions"] > n0 + 10, 3.0) is not None
+        node.kill()
+        node.wait(5)
+        t_stop = wait_for(lambda: d._mode is Mode.STOP, 2.0)
+        assert t_stop is not None and d.arbiter.decide().reason == "inference stale"
+        assert wait_for(lambda: d.health.state("inference") is Health.DEGRADED, 2.0) is not None
+        assert commanded_zero(d) or wait_for(lambda: commanded_zero(d), 0.5) is not None
+        node = start_node()
+        t_back = wait_for(lambda: d._mode is Mode.WATCH and d.health.state("inference") is Health.OK, 8.0)
+        assert t_back is not None, f"did not resume: {d.arbiter.decide()}"
+        print(f"\nexternal inference killed -> base stop {t_stop:.3f} s; new node -> watching {t_back:.3f} s")
+    finally:
+        node.kill()
+        node.wait(5)
+
+
+@pytest.mark.timeout(20)
+def test_lifecycle_state_is_published_every_second(make_daemon):
+    d = make_daemon()
+    got = []
+    with zenoh_net.open_session(connect=[d.opt.listen[0]]) as tool, \
+            zenoh_net.Subscriber(tool, zenoh_net.key(d.robot_id, "lifecycle"), got.append):
+        assert wait_for(lambda: len(got) >= 2, 3.5) is not None, "no periodic lifecycle message"
+    assert all(r.message.state.value == "active" for r in got)
+    assert got[1].received - got[0].received > 0.5  # periodic, not a burst

@@ -22,10 +22,12 @@ def _comparable(msg) -> list:
 def replay_inference(path, cfg) -> dict:
     """Re-run inference on the tracks in ``path``; a report dict: frames compared, matches,
     the first differences (seq, recorded, replayed)."""
+    from inference.node import intention_message
     from robot import wire
-    from robot.daemon import intention_message, make_engine
+    from robot.daemon import make_engine
     from robot.recorder import read_recording
 
+    # the engine and message code the live node ran (robot.daemon.inference_parameters)
     engine = make_engine(cfg)
     recorded: dict[int, dict] = {}
     replayed: dict[int, dict] = {}
@@ -38,7 +40,8 @@ def replay_inference(path, cfg) -> dict:
             except wire.WireError:
                 bad += 1
                 continue
-            recorded[rec.seq] = rec
+            if rec.method == "value":
+                recorded[rec.seq] = rec
         elif m.schema == "tracks":
             try:
                 msg = wire.decode("tracks", m.data)
@@ -49,7 +52,7 @@ def replay_inference(path, cfg) -> dict:
             est = engine.step(msg.frame)
             # through the wire and back, as the live message went: the same float rounding
             replayed[msg.frame.seq] = wire.decode("intention", wire.encode(
-                intention_message(est, msg.frame.seq, msg.frame.stamp, robot_id)))
+                intention_message(est, msg.frame.seq, msg.frame.stamp, "value", engine.names), robot_id=robot_id))
     both = sorted(set(recorded) & set(replayed))
     diffs = [{"seq": s, "recorded": _comparable(recorded[s]), "replayed": _comparable(replayed[s])}
              for s in both if _comparable(recorded[s]) != _comparable(replayed[s])]

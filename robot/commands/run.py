@@ -2,7 +2,12 @@
 
 ``intentbot run --config /etc/intentbot/robot.toml`` on a robot (socketcan ``can0``, the camera at
 its ``/dev/v4l/by-id/...`` path); ``intentbot run --sim`` on the embedded simulation (PyBullet
-world, simulated ODrive nodes on a virtual CAN bus, rendered camera, a scripted performer).
+world, simulated ODrive nodes on a virtual CAN bus, rendered camera, a performer doing a task:
+``--performer smooth:ShootBlue`` by default).
+
+Inference: ``--inference internal`` (default) runs the intention node in this process;
+``--inference external`` leaves it to another process (``intentbot infer --connect ...``, here or
+on another machine): if its messages stop, the base stops, and it resumes when they return.
 
 Runs camera -> perception -> tracks over zenoh -> inference -> base controller, with the life
 cycle (configured, then active unless ``--no-activate``), health on ``intentbot/<id>/health``,
@@ -37,6 +42,16 @@ def cmd_run(args) -> int:
     cfg = load_config(args.config if args.config else (SIM_DEFAULT if args.sim else None))
     if args.can_channel:
         cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, channel=args.can_channel))
+    if args.can_interface:
+        cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, interface=args.can_interface))
+    if args.camera:
+        cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, render=args.camera))
+    from robot.commands.sim import parse_performer
+
+    try:
+        parse_performer(args.performer)
+    except ValueError as exc:
+        raise SystemExit(f"intentbot run: {exc}") from None
     if args.sim and cfg.camera.backend != "sim":
         raise SystemExit("intentbot run: --sim needs a config with [camera] backend = \"sim\"")
     sim = args.sim or cfg.camera.backend == "sim"
@@ -46,8 +61,10 @@ def cmd_run(args) -> int:
     if args.connect is None:
         connect = list(cfg.zenoh.connect)
     opts = DaemonOptions(sim=sim, listen=listen, connect=connect, zenoh_config=args.zenoh_config,
-                         record=args.record, activate=not args.no_activate, run_inference=not args.no_inference,
-                         performer_twist=(args.performer_vx, args.performer_wz))
+                         record=args.record, activate=not args.no_activate,
+                         inference="external" if args.no_inference else args.inference,
+                         inference_methods=("value", "transition") if args.baseline else ("value",),
+                         performer=args.performer)
     stop = threading.Event()
     signals = {"n": 0, "t": None}
 
@@ -90,9 +107,16 @@ def register(subparsers) -> None:
     p.add_argument("--seconds", type=float, default=0.0, help="run this long (s; default 0 = until SIGTERM/SIGINT)")
     p.add_argument("--record", metavar="FILE.mcap", help="record every published message to MCAP")
     p.add_argument("--no-activate", action="store_true", help="stay configured (read-only) until a cmd/lifecycle activate")
-    p.add_argument("--no-inference", action="store_true", help="do not run inference here (another process publishes intentions)")
+    p.add_argument("--inference", choices=("internal", "external"), default="internal",
+                   help="internal: the intention node runs in this process (default); external: another process "
+                        "runs it (intentbot infer) and the daemon consumes its intentions")
+    p.add_argument("--no-inference", action="store_true", help="same as --inference external")
+    p.add_argument("--baseline", action="store_true", help="internal inference: also publish the transition baseline")
+    p.add_argument("--can-interface", metavar="NAME", help="override [can] interface (socketcan, virtual, udp_multicast)")
     p.add_argument("--can-channel", metavar="CH", help="override [can] channel (a virtual bus name in tests)")
-    p.add_argument("--performer-vx", type=float, default=0.15, help="sim: the scripted performer's speed (m/s)")
-    p.add_argument("--performer-wz", type=float, default=0.25, help="sim: the scripted performer's turn rate (rad/s)")
+    p.add_argument("--camera", choices=("rendered", "geometric"), default=None,
+                   help="sim: the camera (default: the config's camera.render)")
+    p.add_argument("--performer", default="smooth:ShootBlue", metavar="KIND",
+                   help="sim: how the performer moves: smooth:TASK (default smooth:ShootBlue), circle, still")
     zenoh_net.add_zenoh_args(p, default_listen=[zenoh_net.ROBOT_LISTEN])
     p.set_defaults(func=cmd_run)
