@@ -17,10 +17,12 @@ from __future__ import annotations
 import logging
 import threading
 
+import cv2
 import numpy as np
 import pybullet as p
 
 from robot.camera_model import CameraMount, Intrinsics, camera_pose_in_field
+from robot.field import FLOOR_RGB
 from robot.hal import CameraError, Clock, Frame, StaleFrameError
 from robot.observation import DetectionFrame
 from sim_backend.clock import SimClock
@@ -163,23 +165,89 @@ class _SimCameraBase:
 
 
 class RenderedCamera(_SimCameraBase):
-    """A robot's camera rendered by PyBullet's tiny renderer: BGR uint8 (H, W, 3) frames."""
+    """A robot's camera rendered by PyBullet's tiny renderer: BGR uint8 (H, W, 3) frames.
+
+    ``fast_floor`` (default): the tiny renderer's cost grows with the pixels it fills, and the
+    flat, evenly lit grey floor fills most of them (about 20 of 26 ms a 320x240 frame). So the
+    floor is hidden while the frame is drawn and its pixels are painted afterwards in its rendered
+    colour (probed once from the renderer itself): every background pixel whose ray meets the
+    floor's top face. The picture is the same up to a few pixels along the floor's far edge (see
+    ``tests/test_render_speed.py``); ``fast_floor=False`` draws the floor as any other body."""
 
     def __init__(self, world, robot_name: str, intr: Intrinsics, mount: CameraMount,
-                 clock: Clock | None = None, *, fps: float = 30.0):
+                 clock: Clock | None = None, *, fps: float = 30.0, fast_floor: bool = True):
         super().__init__(world, robot_name, intr, mount, clock, fps=fps)
         self._proj = projection_matrix(intr)
+        self.fast_floor = bool(fast_floor)
+        # The view (and the floor's pixels) change only when the robot moves: kept per pose.
+        self._pose_key: tuple[float, float, float] | None = None
+        self._view: list[float] | None = None
+        self._floor_mask: np.ndarray | None = None
+        self._floor_bgr: np.ndarray | None = None
+        if self.fast_floor:
+            u, v = np.meshgrid(np.arange(intr.width, dtype=float), np.arange(intr.height, dtype=float))
+            # Camera-frame rays with unit depth: a ray's floor hit at parameter t lies at depth t.
+            self._rays = np.stack([(u.ravel() - intr.cx) / intr.fx, (v.ravel() - intr.cy) / intr.fy,
+                                   np.ones(u.size)], axis=1)
+
+    def _pose_view(self, x: float, y: float, heading: float) -> None:
+        key = (x, y, heading)
+        if key == self._pose_key:
+            return
+        self._view = view_matrix(x, y, heading, self.mount)
+        if self.fast_floor:
+            self._floor_mask = self._floor_pixels(x, y, heading)
+        self._pose_key = key
+
+    def _floor_pixels(self, x: float, y: float, heading: float) -> np.ndarray:
+        """(H, W) bool: pixels whose ray meets the floor's top face (z = 0) between the near and
+        the far plane."""
+        _fid, (hx, hy) = self.world.floor_body
+        eye, r_cam = camera_pose_in_field(x, y, heading, self.mount)
+        d = self._rays @ r_cam  # field-frame ray directions (rows: r_cam.T @ ray)
+        dz = d[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(dz < 0.0, -eye[2] / dz, np.inf)
+        px, py = eye[0] + t * d[:, 0], eye[1] + t * d[:, 1]
+        mask = (t >= NEAR_PLANE_M) & (t <= FAR_PLANE_M) & (np.abs(px) <= hx) & (np.abs(py) <= hy)
+        return mask.reshape(self.intr.height, self.intr.width)
+
+    def _probe_floor_colour(self, cid: int, fid: int, hx: float, hy: float) -> np.ndarray:
+        """The floor's rendered BGR colour: a 4x4 frame looking straight down at the margin
+        beyond a corner of the walls, where nothing but floor lies."""
+        px, py = hx - 0.3, hy - 0.3
+        view = p.computeViewMatrix([px, py, 0.3], [px, py, 0.0], [1.0, 0.0, 0.0], physicsClientId=cid)
+        proj = p.computeProjectionMatrixFOV(5.0, 1.0, NEAR_PLANE_M, FAR_PLANE_M, physicsClientId=cid)
+        _, _, rgba, _, _ = p.getCameraImage(4, 4, view, proj, renderer=p.ER_TINY_RENDERER,
+                                            flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid, **LIGHT)
+        return np.asarray(rgba, dtype=np.uint8).reshape(4, 4, 4)[2, 2, 2::-1].copy()
 
     def render(self) -> np.ndarray:
         """Render the robot's view now: BGR uint8 (H, W, 3)."""
         w = self.world
+        cid, (width, height) = w.client_id, (self.intr.width, self.intr.height)
         with w._lock:  # one PyBullet client: the runner must not step while we draw
             pose = w.robot_pose(self.robot_name)
-            _, _, rgba, _, _ = p.getCameraImage(
-                self.intr.width, self.intr.height, view_matrix(pose.x, pose.y, pose.heading, self.mount), self._proj,
-                renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=w.client_id, **LIGHT)
-        img = np.asarray(rgba, dtype=np.uint8).reshape(self.intr.height, self.intr.width, 4)
-        return np.ascontiguousarray(img[:, :, 2::-1])  # RGBA -> BGR
+            self._pose_view(pose.x, pose.y, pose.heading)
+            if not self.fast_floor:
+                _, _, rgba, _, _ = p.getCameraImage(width, height, self._view, self._proj, renderer=p.ER_TINY_RENDERER,
+                                                    flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid, **LIGHT)
+            else:
+                fid, (hx, hy) = w.floor_body
+                if self._floor_bgr is None:
+                    self._floor_bgr = self._probe_floor_colour(cid, fid, hx, hy)
+                p.changeVisualShape(fid, -1, rgbaColor=(*FLOOR_RGB, 0.0), physicsClientId=cid)
+                try:
+                    _, _, rgba, depth, _ = p.getCameraImage(width, height, self._view, self._proj,
+                                                            renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
+                                                            physicsClientId=cid, **LIGHT)
+                finally:  # other cameras on this world see the floor as built
+                    p.changeVisualShape(fid, -1, rgbaColor=(*FLOOR_RGB, 1.0), physicsClientId=cid)
+        bgr = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4), cv2.COLOR_RGBA2BGR)
+        if self.fast_floor:
+            # Background (depth 1: nothing drawn) where the floor would be: the floor's colour.
+            bgr[(np.asarray(depth).reshape(height, width) >= 1.0) & self._floor_mask] = self._floor_bgr
+        return bgr
 
     def _capture(self) -> Frame:
         stamp = self.clock.now()

@@ -145,6 +145,13 @@ class World:
             self._robot_ids[name] = rid
 
     @property
+    def floor_body(self) -> tuple[int, tuple[float, float]]:
+        """The grey floor's PyBullet body id and the half extents (x, y) in m of its top face, which
+        lies at z = 0 centred on the field origin (for cameras that paint the floor themselves)."""
+        f = self.field
+        return self._floor, (f.length / 2.0 + f.goal_depth + _FLOOR_MARGIN, f.width / 2.0 + _FLOOR_MARGIN)
+
+    @property
     def _robot_z(self) -> float:
         return self.field.robot_height / 2.0 + 0.001
 
@@ -190,21 +197,24 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of :attr:`time_step` s, each robot moving by its held
         twist (robot frame) and staying upright at its fixed height."""
-        cid, z = self._cid, self._robot_z
+        cid, z, dt = self._cid, self._robot_z, self.time_step
+        # Bound once: this loop runs 240 times a simulated second per robot (about 1 us a lookup).
+        get_pose, put_pose, put_vel = p.getBasePositionAndOrientation, p.resetBasePositionAndOrientation, p.resetBaseVelocity
+        step_sim, atan2, cos, sin = p.stepSimulation, math.atan2, math.cos, math.sin
         with self._lock:
             self._check_open()
-            items = [(self._robot_ids[nm], self._twist[nm]) for nm in self.robot_names]
+            items = [(self._robot_ids[nm], tw.vx, tw.vy, (0.0, 0.0, tw.wz))
+                     for nm in self.robot_names for tw in (self._twist[nm],)]
             for _ in range(n):
-                for rid, tw in items:
-                    (x, y, _), q = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
-                    yaw = _yaw_of(q)
-                    c, s = math.cos(yaw), math.sin(yaw)
+                for rid, vx, vy, spin in items:
+                    (x, y, _), (qx, qy, qz, qw) = get_pose(rid, physicsClientId=cid)
+                    yaw = atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))  # _yaw_of
+                    c, s = cos(yaw), sin(yaw)
                     # Upright and planar: height, roll and pitch put back before every step.
-                    p.resetBasePositionAndOrientation(rid, (x, y, z), _quat_yaw(yaw), physicsClientId=cid)
-                    p.resetBaseVelocity(rid, (c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy, 0.0), (0.0, 0.0, tw.wz),
-                                        physicsClientId=cid)
-                p.stepSimulation(physicsClientId=cid)
-                self.time += self.time_step
+                    put_pose(rid, (x, y, z), (0.0, 0.0, sin(yaw / 2.0), cos(yaw / 2.0)), physicsClientId=cid)
+                    put_vel(rid, (c * vx - s * vy, s * vx + c * vy, 0.0), spin, physicsClientId=cid)
+                step_sim(physicsClientId=cid)
+                self.time += dt
 
     def set_robot_twist(self, name: str, twist: Twist) -> None:
         """Hold a robot-frame body twist (vx, vy m/s, wz rad/s) until changed. A non-finite twist is
