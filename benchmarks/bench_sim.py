@@ -1,6 +1,9 @@
 """Simulation speed: simulated seconds per wall second with the rendered 320x240 camera at 30 Hz
-(target >= 1.5) and with the geometric path (target >= 50), and the cost of one geometric
-measurement (median, p99; target well under 0.2 ms).
+(target >= 1.5) and with the geometric path (target >= 50), the cost of one geometric
+measurement (median, p99; target well under 0.2 ms) side by side with the frozen pre-speed-work
+reference (tests/reference_geometric_camera.py) on the same states, one rendered frame with the
+fast floor and with the floor drawn, and one physics step. The load average is recorded: on this
+2-core machine other jobs slow every figure.
 
 Run: .venv/bin/python benchmarks/bench_sim.py   (writes out/bench/sim.json)"""
 from __future__ import annotations
@@ -10,7 +13,9 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, _ROOT)
+sys.path.insert(0, os.path.join(_ROOT, "tests"))  # the frozen reference measure lives beside its test
 
 import numpy as np  # noqa: E402
 
@@ -21,66 +26,120 @@ from robot.kinematics import Twist  # noqa: E402
 from sim_backend.geometric_camera import measure  # noqa: E402
 from sim_backend.sim_camera import RenderedCamera  # noqa: E402
 from sim_backend.world import World  # noqa: E402
+from reference_geometric_camera import reference_measure  # noqa: E402
 
 
-def sim_rate(render: bool, sim_seconds: float, cfg) -> float:
-    """Simulated s per wall s: physics at 240 Hz, both robots driving, a 30 Hz camera frame."""
+def sim_rate(render: bool, sim_seconds: float, cfg, *, fast_floor: bool = True) -> tuple[float, list[float]]:
+    """Simulated s per wall s, physics at 240 Hz, both robots driving, a 30 Hz camera frame; and
+    the wall ms of every frame (8 physics steps + one camera frame)."""
     intr, mount = cfg.intrinsics(), cfg.mount()
     with World(layout=WorldLayout(observer=Pose2D(-2.0, 0.0, 0.0), performer=Pose2D(0.5, 0.5, math.pi))) as w:
         w.set_robot_twist("observer", Twist(0.3, 0.0, 0.2))
         w.set_robot_twist("performer", Twist(0.2, 0.1, -0.3))
-        cam = RenderedCamera(w, "observer", intr, mount) if render else None
+        cam = RenderedCamera(w, "observer", intr, mount, fast_floor=fast_floor) if render else None
         steps_per_frame = 8  # 240 Hz / 30 Hz
         frames = int(sim_seconds * 30)
+        per_frame = []
         t0 = time.perf_counter()
         for _ in range(frames):
+            t1 = time.perf_counter()
             w.step(steps_per_frame)
             if cam is not None:
                 cam.capture()
             else:
                 measure(w.snapshot(), "observer", mount, intr)
+            per_frame.append((time.perf_counter() - t1) * 1e3)
         wall = time.perf_counter() - t0
-        return w.time / wall
+        return w.time / wall, per_frame
 
 
-def measure_cost(n: int, cfg) -> dict:
-    intr, mount = cfg.intrinsics(), cfg.mount()
+def _states(cfg, n: int = 50) -> list:
     rng = np.random.default_rng(1)
     states = []
     with World() as w:
-        for _ in range(50):
+        for _ in range(n):
             w.reset(WorldLayout(observer=Pose2D(rng.uniform(-2.5, 2.5), rng.uniform(-1.7, 1.7), rng.uniform(-math.pi, math.pi)),
                                 performer=Pose2D(rng.uniform(-2.5, 2.5), rng.uniform(-1.7, 1.7), 0.0),
                                 ball=(rng.uniform(-2.5, 2.5), rng.uniform(-1.7, 1.7))))
             states.append(w.snapshot())
-    samples, seen = [], 0
+    return states
+
+
+def measure_cost(n: int, cfg) -> dict:
+    """ms per call of the fast measure and of the reference, interleaved on the same states (so
+    both see the same machine load)."""
+    intr, mount = cfg.intrinsics(), cfg.mount()
+    states = _states(cfg)
+    fast, ref, seen = [], [], 0
     for i in range(n):
         s = states[i % len(states)]
         t0 = time.perf_counter()
         f = measure(s, "observer", mount, intr)
-        samples.append((time.perf_counter() - t0) * 1e3)
+        t1 = time.perf_counter()
+        reference_measure(s, "observer", mount, intr)
+        t2 = time.perf_counter()
+        fast.append((t1 - t0) * 1e3)
+        ref.append((t2 - t1) * 1e3)
         seen += len(f.detections)
-    out = stats(samples)
-    out["detections_per_call"] = seen / n
+    out = {"fast": stats(fast), "reference": stats(ref)}
+    out["fast"]["detections_per_call"] = seen / n
+    out["median_ratio_reference_over_fast"] = out["reference"]["median"] / out["fast"]["median"]
     return out
+
+
+def physics_step_us(cfg, steps: int = 2400) -> dict:
+    with World(layout=WorldLayout(observer=Pose2D(-2.0, 0.0, 0.0), performer=Pose2D(0.5, 0.5, math.pi))) as w:
+        w.set_robot_twist("observer", Twist(0.3, 0.0, 0.2))
+        w.set_robot_twist("performer", Twist(0.2, 0.1, -0.3))
+        samples = []
+        for _ in range(steps // 8):
+            t0 = time.perf_counter()
+            w.step(8)
+            samples.append((time.perf_counter() - t0) / 8 * 1e6)
+    return stats(samples)
 
 
 def main() -> int:
     cfg = load_config()
-    rendered = [sim_rate(True, 4.0, cfg) for _ in range(3)]
-    geometric = [sim_rate(False, 30.0, cfg) for _ in range(3)]
+    load_before = os.getloadavg()
+    rendered_runs = [sim_rate(True, 4.0, cfg) for _ in range(3)]
+    drawn_runs = [sim_rate(True, 2.0, cfg, fast_floor=False) for _ in range(2)]
+    geometric_runs = [sim_rate(False, 30.0, cfg) for _ in range(3)]
     cost = measure_cost(20000, cfg)
+    step = physics_step_us(cfg)
+    rendered = [r for r, _ in rendered_runs]
+    drawn = [r for r, _ in drawn_runs]
+    geometric = [r for r, _ in geometric_runs]
+    r_frame = stats([x for _, f in rendered_runs for x in f])
+    d_frame = stats([x for _, f in drawn_runs for x in f])
+    g_frame = stats([x for _, f in geometric_runs for x in f])
+    fc, rc = cost["fast"], cost["reference"]
     rows = [
         ("rendered 320x240 @ 30 Hz", "sim s / wall s", f"{np.median(rendered):.2f}", f"{min(rendered):.2f}", ">= 1.5"),
+        ("  its frame (8 steps + render)", "ms", f"{r_frame['median']:.2f}", f"p99 {r_frame['p99']:.2f}", "< 22"),
+        ("  same, floor drawn (before)", "sim s / wall s", f"{np.median(drawn):.2f}", f"{min(drawn):.2f}", ""),
+        ("  its frame, floor drawn", "ms", f"{d_frame['median']:.2f}", f"p99 {d_frame['p99']:.2f}", ""),
         ("geometric @ 30 Hz", "sim s / wall s", f"{np.median(geometric):.1f}", f"{min(geometric):.1f}", ">= 50"),
-        ("geometric measure()", "ms / call", f"{cost['median']:.3f}", f"p99 {cost['p99']:.3f}", "< 0.2"),
+        ("  its frame (8 steps + measure)", "ms", f"{g_frame['median']:.3f}", f"p99 {g_frame['p99']:.3f}", ""),
+        ("geometric measure()", "ms / call", f"{fc['median']:.4f}", f"p99 {fc['p99']:.4f}", "< 0.2"),
+        ("  reference (before)", "ms / call", f"{rc['median']:.4f}", f"p99 {rc['p99']:.4f}", ""),
+        ("  reference / fast", "median ratio", f"{cost['median_ratio_reference_over_fast']:.2f}", "", ""),
+        ("physics step (2 robots)", "us / step", f"{step['median']:.1f}", f"p99 {step['p99']:.1f}", ""),
     ]
     print(table(rows, ("what", "unit", "median", "worst / p99", "target")))
-    path = write("sim", {"rendered_sim_per_wall": {"runs": rendered, "median": float(np.median(rendered)), "target": 1.5},
-                         "geometric_sim_per_wall": {"runs": geometric, "median": float(np.median(geometric)), "target": 50},
-                         "geometric_measure_ms": {**cost, "target_ms": 0.2},
-                         "load_average": os.getloadavg()})
-    print(f"wrote {path}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    load_after = os.getloadavg()
+    path = write("sim", {"rendered_sim_per_wall": {"runs": rendered, "median": float(np.median(rendered)), "target": 1.5,
+                                                   "frame_ms": r_frame},
+                         "rendered_floor_drawn_sim_per_wall": {"runs": drawn, "median": float(np.median(drawn)), "frame_ms": d_frame},
+                         "geometric_sim_per_wall": {"runs": geometric, "median": float(np.median(geometric)), "target": 50,
+                                                    "frame_ms": g_frame},
+                         "geometric_measure_ms": {**fc, "target_ms": 0.2},
+                         "reference_measure_ms": rc,
+                         "measure_median_ratio_reference_over_fast": cost["median_ratio_reference_over_fast"],
+                         "physics_step_us": step,
+                         "load_average_before": load_before, "load_average_after": load_after,
+                         "cpu_count": os.cpu_count()})
+    print(f"wrote {path}; load average {load_before[0]:.1f} before, {load_after[0]:.1f} after, on {os.cpu_count()} cores")
     return 0
 
 
