@@ -101,6 +101,14 @@ def _ball_outline(bx: float, by: float, bz: float, radius: float, eye: np.ndarra
     return centre + _RING_COS * (rho * np.array(e1)) + _RING_SIN * (rho * np.array(e2))
 
 
+@functools.lru_cache(maxsize=8)
+def _next_index(k: int) -> np.ndarray:
+    """Indices of the next vertex of closed polygons of ``k`` vertices."""
+    nxt = np.roll(np.arange(k), -1)
+    nxt.flags.writeable = False
+    return nxt
+
+
 def _clip_half(u: np.ndarray, v: np.ndarray, axis: int, bound: float, keep_below: bool) -> tuple[np.ndarray, np.ndarray]:
     """Clip closed convex polygons (vertex coordinates u, v: (O, K)) to ``u <= bound`` (axis 0) or
     ``v <= bound`` (axis 1), or ``>=`` if not ``keep_below``.
@@ -111,7 +119,7 @@ def _clip_half(u: np.ndarray, v: np.ndarray, axis: int, bound: float, keep_below
     between the two crossings: the repeated points add no area, no moment and no extent."""
     c = u if axis == 0 else v
     sign = 1.0 if keep_below else -1.0
-    nxt = np.roll(np.arange(u.shape[1]), -1)
+    nxt = _next_index(u.shape[1])
     dp = sign * (c - bound)
     dq = dp[:, nxt]
     out_p = dp > 0
@@ -134,7 +142,7 @@ def _clip_half(u: np.ndarray, v: np.ndarray, axis: int, bound: float, keep_below
 def _shoelace(u: np.ndarray, v: np.ndarray, nxt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Area (O,) px^2 and centroid (u, v) (O,) px of closed polygons (O, K) of either orientation."""
     if nxt is None:
-        nxt = np.roll(np.arange(u.shape[1]), -1)
+        nxt = _next_index(u.shape[1])
     un, vn = u[:, nxt], v[:, nxt]
     cross = u * vn - un * v
     a2 = cross.sum(axis=1)
@@ -378,7 +386,7 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
         pu, pv = hull[border, :, 0], hull[border, :, 1]
         for axis, bound, below in ((0, lo_u, False), (0, hi_u, True), (1, lo_v, False), (1, hi_v, True)):
             c = pu if axis == 0 else pv
-            if np.any(c > bound) if below else np.any(c < bound):
+            if (c > bound).any() if below else (c < bound).any():
                 pu, pv = _clip_half(pu, pv, axis, bound, below)
         area, cu, cv = _shoelace(pu, pv)
         clipped = np.stack([pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1), area, cu, cv], axis=1).tolist()
