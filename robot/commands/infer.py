@@ -43,7 +43,9 @@ def cmd_infer(args) -> int:
     methods = ("value", "transition") if args.baseline else ("value",)
     t0 = time.monotonic()
     try:
-        with zenoh_net.open_session(zenoh_net.config_from_args(args)) as session:
+        # a client of the robot's session: the robot's peer then routes its intentions on to every
+        # other tool (a monitor that is a peer too would not hear two peers with gossip off)
+        with zenoh_net.open_session(zenoh_net.config_from_args(args, mode=args.mode)) as session:
             node = make_node(session, cfg, methods)
             try:
                 print(json.dumps({"event": "started", "robot_id": cfg.robot.id, "methods": list(methods)}), flush=True)
@@ -70,5 +72,7 @@ def register(subparsers) -> None:
     p.add_argument("--robot", metavar="ID", help="whose tracks to read (default: the config's robot.id)")
     p.add_argument("--baseline", action="store_true", help="also publish the transition baseline's intentions")
     p.add_argument("--seconds", type=float, default=0.0, help="run this long (s; default 0 = until SIGINT/SIGTERM)")
+    p.add_argument("--mode", choices=("client", "peer"), default="client",
+                   help="zenoh session mode (default client: the robot's session routes the intentions to others)")
     zenoh_net.add_zenoh_args(p, default_connect=[zenoh_net.TOOL_CONNECT])
     p.set_defaults(func=cmd_infer)

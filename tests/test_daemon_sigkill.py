@@ -1,0 +1,78 @@
+"""SIGKILL of the daemon while it drives: the wheel nodes live in ANOTHER process (``intentbot
+sim`` on python-can udp_multicast, inside a private network namespace whose only interface is lo:
+tests/netns.py), so nothing of the daemon survives to stop them; their axis watchdog must. The
+probe (tests/sigkill_probe.py) starts the daemon on a real-robot style config, drives by teleop,
+kills it and listens on the bus. The MCAP recording the daemon was writing must still open."""
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import netns  # noqa: E402
+from zenoh_util import free_port  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+WATCHDOG_S = 0.2
+HEARTBEAT_S = 0.1
+GROUP = "239.74.163.21"
+
+
+def robot_config(tmp_path: Path) -> Path:
+    """The shipped real-robot config with CAN on the multicast group and the camera a folder of
+    one PNG (real OpenCV decoding; the camera plays it and ends: the daemon goes on without it)."""
+    import cv2
+    import numpy as np
+
+    from robot.config import SAMPLE_REAL
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "0000.png"), np.full((240, 320, 3), 90, np.uint8))
+    text = SAMPLE_REAL.read_text()
+    text = text.replace('interface = "socketcan"', 'interface = "udp_multicast"').replace('channel = "can0"', f'channel = "{GROUP}"')
+    text = text.replace('device = "/dev/v4l/by-id/usb-046d_HD_Pro_Webcam_C920-video-index0"', f'device = "{frames}"')
+    assert GROUP in text and str(frames) in text
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.netns
+@pytest.mark.timeout(60)
+def test_sigkill_while_driving_the_nodes_watchdog_stops_the_wheels(tmp_path):
+    reason = netns.unavailable_reason()
+    if reason:
+        pytest.skip(reason)
+    cfg = robot_config(tmp_path)
+    rec = tmp_path / "killed.mcap"
+    sim_cmd = [sys.executable, "-m", "robot.cli", "sim", "--can-interface", "udp_multicast", "--can-channel", GROUP,
+               "--camera", "none", "--performer", "still", "--watchdog", str(WATCHDOG_S), "--seconds", "18", "--json"]
+    probe_cmd = [sys.executable, str(ROOT / "tests" / "sigkill_probe.py"), "--group", GROUP, "--config", str(cfg),
+                 "--port", str(free_port()), "--record", str(rec)]
+    sim_res, probe_res = netns.run_in_netns([sim_cmd, probe_cmd], delays=[0.0, 1.0], timeout=55, cwd=str(ROOT))
+    assert probe_res.stdout.strip(), probe_res.stderr[-3000:]
+    out = json.loads(probe_res.stdout.strip().splitlines()[-1])
+    assert out["ok"], (out, probe_res.stderr[-3000:])
+    assert out["daemon_returncode"] == -9  # it really was killed, nothing ran its stop
+    assert all(abs(v) > 0.3 for v in out["turning_rev_s"].values())  # the wheels were turning
+    # the firmware's behaviour: disarmed after the watchdog timeout, seen within one heartbeat
+    assert out["kill_to_all_idle_s"] <= WATCHDOG_S + HEARTBEAT_S + 0.1, out  # 0.1 s: scheduling on 2 loaded cores
+    assert out["kill_to_all_zero_s"] <= WATCHDOG_S + HEARTBEAT_S + 0.1, out
+    assert out["kill_to_all_zero_s"] >= WATCHDOG_S - 0.05, out  # it was the watchdog, not a stop command
+    assert sim_res.returncode == 0, sim_res.stderr[-2000:]
+    sim = json.loads(sim_res.stdout.strip().splitlines()[-1])
+    assert all(n["velocity"] == 0.0 and n["axis_state"] == 1 for n in sim["nodes"].values()), sim["nodes"]
+    # the recording of a killed daemon: no footer, but it reads, up to at most the last second
+    from robot.recorder import has_footer, read_recording
+
+    msgs = list(read_recording(rec))
+    assert not has_footer(rec) and msgs
+    lost_s = out["kill_wall"] - msgs[-1].log_time / 1e9
+    assert lost_s <= 1.0, lost_s
+    keys = {m.key.split("/", 2)[2] for m in msgs}
+    assert {"base/state", "health", "cmd/twist"} <= keys, keys
+    print(f"\nSIGKILL -> all wheels at zero {out['kill_to_all_zero_s']:.3f} s, all axes IDLE (heartbeat) "
+          f"{out['kill_to_all_idle_s']:.3f} s (watchdog {WATCHDOG_S} s + heartbeat {HEARTBEAT_S} s); "
+          f"recording lost {lost_s:.3f} s")
