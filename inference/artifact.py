@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from inference.modules import (DEFAULT_SPEC_PATH, ActionSet, ModuleSpec, load_action_set, load_module_specs,
-                               policy_state, value_state)
+                               policy_state, servo_azimuth, value_state)
 from inference.view import SelfView
 from robot.kinematics import Twist
 
@@ -155,7 +155,14 @@ class LearnedModules:
         a = int(self._arrays[name]["policy"][policy_state(spec, view)])
         if a < 0:
             a = self.search_action(spec, view)
-        return a, self._twists[a]
+        return a, self.twist_in(spec, a, view)
+
+    def twist_in(self, spec: ModuleSpec, action: int, view: SelfView) -> Twist:
+        """The robot-frame twist of ``action`` in ``view`` (a servoed action turns toward the
+        module's first object, see :class:`inference.modules.ActionSet`)."""
+        if not self.actions.gain(action):
+            return self._twists[action]
+        return Twist(*self.actions.twist_for(action, servo_azimuth(spec, view)))
 
     def search_action(self, spec: ModuleSpec, view: SelfView) -> int:
         side = view.get(spec.objects[0]).side

@@ -1,17 +1,19 @@
 """Learning the behaviour modules by model-based reinforcement learning from the robot's own
 experience in the simulated world (the approach of the paper's group: count, then plan).
 
-Per module, in a World of its own (``sim_backend.learning_env``), with the geometric camera:
+Per module, in a World of its own (``sim_backend.learning_env``: one robot, physics at 1/60 s,
+the geometric camera), with the experience budget ``E`` decisions:
 
-1. **Exploration** (60 % of the experience): short rollouts (25 decisions) of uniformly random
-   actions, each held for 1-4 decisions, from random restarts over the field, so every reachable policy state is visited
-   ("many experiences enough to cover all exploration space", section 4).
+1. **Exploration** (40 % of E): rollouts of 30 decisions of uniformly random actions, each held
+   for 1-6 decisions, from random restarts (for shoot/pass partly lined up behind the ball or
+   close to it, see :func:`sim_backend.learning_env.random_layout`), so every reachable policy
+   state is visited ("many experiences enough to cover all exploration space", section 4).
 2. **Planning**: count transitions N(s, a, s') and rewards over the *policy* states, then value
    iteration with the module's discount gives Q and the greedy policy.
-3. **On-policy refinement** (two rounds of 20 %): epsilon-greedy rollouts (epsilon 0.15, then
-   0.05) of the current policy from random restarts, added to the model, re-planned after each.
-   These rollouts also count transitions between **value states** (Table 1's variables), into
-   success and failure: the on-policy model P(s'|s) over value states.
+3. **On-policy refinement** (rounds of the rest, epsilon 0.3, 0.15, 0.1, 0.05): epsilon-greedy
+   rollouts of the current policy from random restarts, added to the model, re-planned after
+   each round. The rounds with epsilon <= 0.1 also count transitions between **value states**
+   (Table 1's variables), into success and failure: the on-policy model P(s'|s) over value states.
 4. **V over value states** = policy evaluation of the learned policy on that aggregated on-policy
    model: V = p_success * r + gamma * P V (solved exactly). This is the V that inference looks up:
    it depends only on what an outside observer can estimate, and it is highest where success is
@@ -36,9 +38,11 @@ from inference.modules import ActionSet, ModuleSpec, policy_state, value_state
 
 log = logging.getLogger(__name__)
 
-EXPLORE_FRACTION = 0.6
-EXPLORE_ROLLOUT = 25  # decisions per random rollout
-REFINE_EPSILONS = (0.15, 0.05)
+EXPLORE_FRACTION = 0.4
+EXPLORE_ROLLOUT = 30  # decisions per random rollout
+EXPLORE_HOLD = 6  # a random action is held 1..EXPLORE_HOLD decisions
+REFINE_EPSILONS = (0.3, 0.15, 0.1, 0.05)
+VALUE_EPSILON = 0.1  # rounds at or below this epsilon count the value-state model
 VI_TOLERANCE = 1e-6
 VI_MAX_ITERATIONS = 2000
 
@@ -172,7 +176,7 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
             hold = 0
             for _ in range(EXPLORE_ROLLOUT):
                 if hold <= 0:  # a random action held 1-4 decisions: random walks that go somewhere
-                    a, hold = int(rng.integers(A)), int(rng.integers(1, 5))
+                    a, hold = int(rng.integers(A)), int(rng.integers(1, EXPLORE_HOLD + 1))
                 hold -= 1
                 view, r, outcome = env.step(a)
                 s2 = policy_state(spec, view)
@@ -201,18 +205,17 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
                     s2, vs2 = policy_state(spec, view), value_state(spec, view)
                     model.add(s, a, r, s2, outcome is not None)
                     if outcome == "success":
-                        counts[vs, S] += 1
                         onpolicy[0] += 1
-                    elif outcome == "failure":
-                        counts[vs, S + 1] += 1
-                    else:
-                        counts[vs, vs2] += 1
+                    if eps <= VALUE_EPSILON:
+                        counts[vs, S if outcome == "success" else S + 1 if outcome == "failure" else vs2] += 1
                     s, vs = s2, vs2
                     report(env)
                     if outcome is not None or env.decisions >= budget:
                         break
             q, policy, visits = model.solve(spec.discount)
         decisions = env.decisions
+        sim_meta = {"physics_steps": int(getattr(env, "physics_steps", 0)),
+                    "time_step": float(getattr(getattr(env, "world", None), "time_step", 0.0))}
     if progress is not None and decisions > reported:
         progress(decisions - reported)
     v = evaluate_value_states(counts, spec.reward["value"], spec.discount)
@@ -220,7 +223,7 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
     rate = onpolicy[0] / onpolicy[1] if onpolicy[1] else 0.0
     log.info("%s: %d decisions, %d episodes, on-policy success %.2f, %.1f s", spec.name, decisions, episodes, rate, seconds)
     return ModuleResult(spec.name, q.astype(np.float32), policy, visits, v, counts.astype(np.int32), decisions,
-                        episodes, rate, seconds)
+                        episodes, rate, seconds, sim_meta)
 
 
 # --- all modules, both cores ------------------------------------------------------------------

@@ -127,18 +127,39 @@ class ModuleSpec:
 @dataclass(frozen=True)
 class ActionSet:
     """The omni base's discrete actions: robot-frame twists (vx m/s, vy m/s, wz rad/s), each held
-    for ``decision_period_s``."""
+    for ``decision_period_s``.
+
+    ``servo`` (rad/s per rad, one per action, 0 = a plain twist): the action adds
+    ``servo * azimuth`` to wz, where azimuth is the bearing (rad, + left) of the module's first
+    object at the moment of the decision, so that e.g. "orbit" keeps the ball centred while it
+    circles and "approach" drives at the object. Out of view, the plain twist."""
 
     names: tuple[str, ...]
     twists: tuple[tuple[float, float, float], ...]
     decision_period_s: float
+    servo: tuple[float, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)
 
+    def gain(self, action: int) -> float:
+        return self.servo[action] if self.servo else 0.0
+
+    def twist_for(self, action: int, azimuth: float | None) -> tuple[float, float, float]:
+        """The robot-frame (vx, vy, wz) of ``action`` given the module's first object's bearing
+        ``azimuth`` (rad, None when out of view)."""
+        vx, vy, wz = self.twists[action]
+        k = self.gain(action)
+        if k and azimuth is not None and math.isfinite(azimuth):
+            wz += k * azimuth
+        return vx, vy, wz
+
     def to_dict(self) -> dict:
-        return {"names": list(self.names), "twists": [list(t) for t in self.twists],
-                "decision_period_s": self.decision_period_s}
+        d = {"names": list(self.names), "twists": [list(t) for t in self.twists],
+             "decision_period_s": self.decision_period_s}
+        if self.servo:
+            d["servo"] = list(self.servo)
+        return d
 
 
 def _radix_size(variables) -> int:
@@ -344,7 +365,21 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
         raise ModuleSpecError(f"{path}: actions.twists: expected finite [vx, vy, wz] triples")
     if isinstance(period, bool) or not isinstance(period, (int, float)) or not 0.0 < period <= 5.0:
         raise ModuleSpecError(f"{path}: actions.decision_period_s: expected seconds in (0, 5]")
-    return ActionSet(tuple(str(n) for n in names), tw, float(period))
+    servo = a.get("servo", [])
+    try:
+        servo_t = tuple(float(k) for k in servo)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.servo: expected numbers") from None
+    if servo_t and (len(servo_t) != len(names) or not all(math.isfinite(k) for k in servo_t)):
+        raise ModuleSpecError(f"{path}: actions.servo: expected one finite gain per action")
+    return ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t)
+
+
+def servo_azimuth(spec: ModuleSpec, view: SelfView) -> float | None:
+    """Bearing (rad, + left) of the module's first object in ``view``, None when out of view:
+    what a servoed action turns toward."""
+    o = view.get(spec.objects[0])
+    return float(o.azimuth) if o.in_view and o.azimuth is not None else None
 
 
 def spec_by_name(specs, name: str) -> ModuleSpec:

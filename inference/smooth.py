@@ -32,6 +32,36 @@ PUSH_SPEED = 0.45  # m/s through the ball
 BEHIND = 0.42  # m: approach point behind the ball centre (robot radius + ball radius + margin)
 
 
+#: Offsets (rad) tried, in this order, when the straight line's approach point is unreachable.
+_DETOURS = (0.35, 0.7, 1.05, 1.4, 1.75, 2.1)
+WALL_MARGIN = 0.22  # m: a robot centre closer than this to a wall is pressing into it
+
+
+def reachable(field, x: float, y: float, margin: float = WALL_MARGIN) -> bool:
+    """Whether a robot centre can stand at field point (x, y) m (clear of the walls)."""
+    return abs(x) <= field.length / 2.0 - margin and abs(y) <= field.width / 2.0 - margin
+
+
+def push_direction(field, ball: tuple[float, float], target: tuple[float, float]) -> tuple[float, float]:
+    """Unit field-frame direction (x, y) to push the ball in: toward ``target``, or, when the
+    approach point :data:`BEHIND` m behind the ball on that line is inside a wall, the line
+    turned the least (toward the field centre first) whose approach point is reachable."""
+    bx, by = ball
+    ux, uy = target[0] - bx, target[1] - by
+    n = math.hypot(ux, uy)
+    ux, uy = ux / max(n, 1e-9), uy / max(n, 1e-9)
+    if reachable(field, bx - BEHIND * ux, by - BEHIND * uy):
+        return ux, uy
+    toward_centre = 1.0 if ux * (-by) - uy * (-bx) >= 0 else -1.0  # sign of u x (centre - ball)
+    for a in _DETOURS:
+        for sgn in (toward_centre, -toward_centre):
+            c, s = math.cos(sgn * a), math.sin(sgn * a)
+            vx, vy = c * ux - s * uy, s * ux + c * uy
+            if reachable(field, bx - BEHIND * vx, by - BEHIND * vy):
+                return vx, vy
+    return ux, uy
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -80,10 +110,10 @@ class SmoothController:
             d = math.hypot(dx, dy)
             v = min(vmax, 1.0 * d)
             return v * dx / max(d, 1e-9), v * dy / max(d, 1e-9), math.atan2(ty - pose.y, tx - pose.x)
-        # Shoot / pass: the line from the ball to the target.
-        ux, uy = tx - bx, ty - by
-        n = math.hypot(ux, uy)
-        ux, uy = ux / max(n, 1e-9), uy / max(n, 1e-9)
+        # Shoot / pass: the line from the ball to the target, turned off it when the point behind
+        # the ball would be inside a wall (ball near a wall on the far side): then the ball is
+        # first pushed out along the nearest line whose approach point the robot can reach.
+        ux, uy = push_direction(ws.field, (bx, by), (tx, ty))
         nx, ny = -uy, ux
         rx, ry = pose.x - bx, pose.y - by
         along, lateral = rx * ux + ry * uy, rx * nx + ry * ny
@@ -103,6 +133,8 @@ class SmoothController:
             wx, wy = bx - 0.3 * ux + side * 0.5 * nx, by - 0.3 * uy + side * 0.5 * ny
         else:
             wx, wy = bx - BEHIND * ux, by - BEHIND * uy
+        hl, hw = ws.field.length / 2.0 - WALL_MARGIN, ws.field.width / 2.0 - WALL_MARGIN
+        wx, wy = _clamp(wx, hl), _clamp(wy, hw)  # never aim into a wall
         dx, dy = wx - pose.x, wy - pose.y
         d = math.hypot(dx, dy)
         v = min(vmax, 1.5 * d + 0.05)

@@ -2,8 +2,10 @@
 seeing through the fast geometric camera, acting with the discrete action set of
 ``inference/modules.toml``.
 
-One decision = hold an action's twist for ``decision_period_s`` (48 physics steps of 1/240 s),
-then measure. Rewards are events in the world's ground truth (the simulation knows where the ball
+One decision = hold an action's twist for ``decision_period_s`` (12 physics steps of 1/60 s in
+learning: the ball is pushed the same way as at 1/240 s, measured in ``tests/test_learning.py``),
+then measure. The task's outcome is checked every 1/30 s inside the decision, as the behaviour
+runner checks it every camera frame, so a touch of the ball is never stepped over. Rewards are events in the world's ground truth (the simulation knows where the ball
 is; the learner never sees it, only the reward): reached the ball, at the goal, ball in the goal,
 ball at the teammate. Episodes start from random restarts over the field (seeded numpy Generator:
 same seed, same experience, bit for bit, because PyBullet DIRECT is deterministic).
@@ -15,21 +17,27 @@ import math
 
 import numpy as np
 
-from inference.modules import ActionSet, ModuleSpec
+from inference.modules import ActionSet, ModuleSpec, servo_azimuth
 from inference.view import SelfView, view_from_detections
 from robot.camera_model import CameraMount, Intrinsics
 from robot.field import BALL, BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, Pose2D, WorldLayout
 from robot.kinematics import Twist
+from sim_backend.state import WorldState
 
 log = logging.getLogger(__name__)
 
 ROBOT = "performer"
 
 #: Reward-event geometry (m, rad): what "reached", "at" and "reaches" mean in the field frame.
-REACH_GAP = 0.06  # robot rim to ball surface
+REACH_GAP = 0.06  # robot rim to ball surface: a touch (checked every 1/30 s)
 REACH_BEARING = 0.45  # the ball in front of the robot (|bearing| below this)
-AT_GOAL_DISTANCE = 0.9  # robot centre to the goal mouth's centre
-AT_GOAL_BEARING = 0.5  # facing the goal
+#: "At the goal": robot centre within this of the mouth's centre, on the field side, facing it.
+#: The end walls beside the mouth start 0.6 m from its centre, so the disc is reached by driving
+#: at the goal from anywhere in front of it without pressing into a wall.
+AT_GOAL_DISTANCE = 0.8
+AT_GOAL_BEARING = 0.6
+LEARN_TIME_STEP = 1.0 / 60.0  # s: physics step while learning
+CHECK_PERIOD = 1.0 / 30.0  # s: how often a decision checks the task's outcome
 TEAMMATE_GAP = 0.08  # ball surface to teammate rim
 
 
@@ -51,7 +59,7 @@ def task_outcome(spec: ModuleSpec, state, robot: str = ROBOT) -> str | None:
         return "success" if gap < REACH_GAP and abs(bearing(pose, bx, by)) < REACH_BEARING else None
     if event == "at_goal":
         gx, gy = f.goal_of(target)
-        near = math.hypot(gx - pose.x, gy - pose.y) < AT_GOAL_DISTANCE
+        near = math.hypot(gx - pose.x, gy - pose.y) < AT_GOAL_DISTANCE and abs(pose.x) <= f.length / 2.0
         return "success" if near and abs(bearing(pose, gx, gy)) < AT_GOAL_BEARING else None
     in_goal = f.ball_in_goal(bx, by)
     if event == "ball_in_goal":
@@ -66,84 +74,103 @@ def task_outcome(spec: ModuleSpec, state, robot: str = ROBOT) -> str | None:
     raise ValueError(f"unknown reward event {event!r}")
 
 
+def _target_point(spec: ModuleSpec, field: FieldSpec, mates: dict) -> tuple[float, float] | None:
+    """Where the module's target is (goal mouth centre or teammate), field frame m; None for
+    GoToBall."""
+    target = spec.reward.get("target", "")
+    if target in (YELLOW_GOAL, BLUE_GOAL):
+        return field.goal_of(target)
+    return mates.get(target)
+
+
+def _clear(rx, ry, bx, by, field: FieldSpec, mates: dict) -> bool:
+    hl, hw = field.length / 2.0, field.width / 2.0
+    if not (-hl + 0.3 <= bx <= hl - 0.3 and -hw + 0.3 <= by <= hw - 0.3):
+        return False
+    if not (-hl + 0.25 <= rx <= hl - 0.25 and -hw + 0.25 <= ry <= hw - 0.25):
+        return False
+    if math.hypot(rx - bx, ry - by) < field.robot_radius + field.ball_radius + 0.02:
+        return False
+    return not any(math.hypot(rx - mx, ry - my) < 0.45 or math.hypot(bx - mx, by - my) < 0.35
+                   for mx, my in mates.values())
+
+
+def _layout(field: FieldSpec, mates: dict, robot: str, ball, pose: Pose2D) -> WorldLayout:
+    hl, hw = field.length / 2.0, field.width / 2.0
+    layout = WorldLayout(ball=ball, teammate1=mates[TEAMMATE1], teammate2=mates[TEAMMATE2])
+    # Any other robot parks far outside the field.
+    layout.performer, layout.observer = Pose2D(-hl - 5.0, hw + 5.0, 0.0), Pose2D(hl + 5.0, hw + 5.0, 0.0)
+    setattr(layout, robot, pose)
+    return layout
+
+
 def random_layout(spec: ModuleSpec, rng: np.random.Generator, field: FieldSpec = FieldSpec(),
                   robot: str = ROBOT, lined_up: bool = True) -> WorldLayout:
     """A random start: robot pose and ball anywhere on the field (clear of each other and of the
-    teammates), teammates at their default places. For the shoot and pass tasks half of the starts
-    put the ball within 1.6 m of the target and about a third start lined up behind the ball
-    (:func:`_lined_up_start`), so the goal states get visited often."""
+    teammates; half of the starts with the robot 0.4-1.5 m from the ball), teammates at their
+    default places: the evaluation distribution (``lined_up=False``).
+
+    With ``lined_up`` (learning) the shoot and pass tasks also start, 35 % of the time, with the
+    robot behind the ball on the line to the target (:func:`_lined_up_start`) and 20 % of the time close to the ball facing it from any side, so that the states
+    where pushing scores, and those of getting round the ball, are in the counted model."""
     hl, hw = field.length / 2.0, field.width / 2.0
     mates = {TEAMMATE1: WorldLayout().teammate1, TEAMMATE2: WorldLayout().teammate2}
-    target = spec.reward.get("target", "")
-    event = spec.reward["event"]
-    kick = event in ("ball_in_goal", "ball_at_teammate")
-    if kick and lined_up and rng.random() < 0.35:
-        lined = _lined_up_start(target, rng, field, mates, robot)
+    kick = spec.reward["event"] in ("ball_in_goal", "ball_at_teammate")
+    mode = rng.random() if (kick and lined_up) else 1.0
+    if mode < 0.35:
+        lined = _lined_up_start(spec, rng, field, mates, robot)
         if lined is not None:
             return lined
     for _ in range(1000):
-        if kick and lined_up and rng.random() < 0.5:
-            tx, ty = field.goal_of(target) if event == "ball_in_goal" else mates[target]
-            r, a = rng.uniform(0.4, 1.6), rng.uniform(-math.pi, math.pi)
-            bx, by = tx + r * math.cos(a), ty + r * math.sin(a)
-        else:
-            bx, by = rng.uniform(-hl + 0.3, hl - 0.3), rng.uniform(-hw + 0.3, hw - 0.3)
-        if not (-hl + 0.3 <= bx <= hl - 0.3 and -hw + 0.3 <= by <= hw - 0.3):
-            continue
-        if rng.random() < 0.5:  # near the ball: where the interesting decisions are
-            r, a = rng.uniform(0.4, 1.5), rng.uniform(-math.pi, math.pi)
+        bx, by = rng.uniform(-hl + 0.3, hl - 0.3), rng.uniform(-hw + 0.3, hw - 0.3)
+        if mode < 0.55:  # close to the ball, facing it roughly: getting round it is learned here
+            r, a = rng.uniform(0.34, 1.0), rng.uniform(-math.pi, math.pi)
             rx, ry = bx + r * math.cos(a), by + r * math.sin(a)
+            heading = math.atan2(by - ry, bx - rx) + rng.uniform(-0.7, 0.7)
         else:
-            rx, ry = rng.uniform(-hl + 0.3, hl - 0.3), rng.uniform(-hw + 0.3, hw - 0.3)
-        heading = rng.uniform(-math.pi, math.pi)
-        if not (-hl + 0.25 <= rx <= hl - 0.25 and -hw + 0.25 <= ry <= hw - 0.25):
-            continue
-        if math.hypot(rx - bx, ry - by) < field.robot_radius + field.ball_radius + 0.05:
-            continue
-        if any(math.hypot(rx - mx, ry - my) < 0.45 or math.hypot(bx - mx, by - my) < 0.35 for mx, my in mates.values()):
-            continue
-        layout = WorldLayout(ball=(bx, by), teammate1=mates[TEAMMATE1], teammate2=mates[TEAMMATE2])
-        far = Pose2D(-hl - 5.0, hw + 5.0, 0.0)  # any other robot parks far outside the field
-        layout.performer, layout.observer = far, Pose2D(hl + 5.0, hw + 5.0, 0.0)
-        setattr(layout, robot, Pose2D(rx, ry, heading))
-        return layout
+            if rng.random() < 0.5:  # near the ball: where the interesting decisions are
+                r, a = rng.uniform(0.4, 1.5), rng.uniform(-math.pi, math.pi)
+                rx, ry = bx + r * math.cos(a), by + r * math.sin(a)
+            else:
+                rx, ry = rng.uniform(-hl + 0.3, hl - 0.3), rng.uniform(-hw + 0.3, hw - 0.3)
+            heading = rng.uniform(-math.pi, math.pi)
+        if _clear(rx, ry, bx, by, field, mates):
+            return _layout(field, mates, robot, (bx, by), Pose2D(rx, ry, heading))
     raise RuntimeError("could not place a random start")  # pragma: no cover - geometry allows it
 
 
-def _lined_up_start(target: str, rng: np.random.Generator, field: FieldSpec, mates: dict, robot: str) -> WorldLayout | None:
-    """A start with the robot roughly behind the ball on the line to the target (so that pushing
-    scores now and then even under random actions): ball 0.5-2.5 m from the target, robot
-    0.35-0.9 m behind it, line and heading perturbed by up to 0.5 rad."""
+def _lined_up_start(spec: ModuleSpec, rng: np.random.Generator, field: FieldSpec, mates: dict,
+                    robot: str) -> WorldLayout | None:
+    """A start with the robot roughly behind the ball on the line to the target: ball 0.5-2.5 m
+    from the target, robot 0.32-0.8 m behind it (centre to centre), line perturbed by up to 0.5 rad and
+    heading by up to 0.4 rad from facing the ball."""
     hl, hw = field.length / 2.0, field.width / 2.0
-    tx, ty = field.goal_of(target) if target in (YELLOW_GOAL, BLUE_GOAL) else mates[target]
+    tx, ty = _target_point(spec, field, mates)
     for _ in range(200):
         r, a = rng.uniform(0.5, 2.5), rng.uniform(-math.pi, math.pi)
         bx, by = tx + r * math.cos(a), ty + r * math.sin(a)
-        if not (-hl + 0.3 <= bx <= hl - 0.3 and -hw + 0.3 <= by <= hw - 0.3):
-            continue
         line = math.atan2(ty - by, tx - bx) + rng.uniform(-0.5, 0.5)
-        d = rng.uniform(0.35, 0.9)
+        d = rng.uniform(0.32, 0.8)
         rx, ry = bx - d * math.cos(line), by - d * math.sin(line)
-        if not (-hl + 0.25 <= rx <= hl - 0.25 and -hw + 0.25 <= ry <= hw - 0.25):
+        if not _clear(rx, ry, bx, by, field, mates):
             continue
-        if any(math.hypot(rx - mx, ry - my) < 0.45 or math.hypot(bx - mx, by - my) < 0.35 for mx, my in mates.values()):
-            continue
-        layout = WorldLayout(ball=(bx, by), teammate1=mates[TEAMMATE1], teammate2=mates[TEAMMATE2])
-        layout.performer, layout.observer = Pose2D(-hl - 5.0, hw + 5.0, 0.0), Pose2D(hl + 5.0, hw + 5.0, 0.0)
-        setattr(layout, robot, Pose2D(rx, ry, line + rng.uniform(-0.5, 0.5)))
-        return layout
+        heading = math.atan2(by - ry, bx - rx) + rng.uniform(-0.4, 0.4)
+        return _layout(field, mates, robot, (bx, by), Pose2D(rx, ry, heading))
     return None
 
 
 class LearningEnv:
-    """One module's task in a World of its own with one robot (``robot``).
+    """One module's task in a World of its own with one robot (``robot``) and physics step
+    ``time_step`` s (default :data:`LEARN_TIME_STEP`).
 
     ``reset()`` -> the first :class:`SelfView`; ``step(action)`` -> (view, reward, outcome) where
-    outcome is "success", "failure" or None. ``decisions`` counts steps taken (experience)."""
+    outcome is "success", "failure" or None. The outcome is checked every :data:`CHECK_PERIOD` s
+    within the decision; a decision that ends the task stops the physics there. ``decisions``
+    counts steps taken (experience), ``physics_steps`` the physics steps."""
 
     def __init__(self, spec: ModuleSpec, actions: ActionSet, rng: np.random.Generator, *,
                  field: FieldSpec = FieldSpec(), mount: CameraMount = CameraMount(),
-                 intr: Intrinsics = Intrinsics(), time_step: float = 1.0 / 240.0, robot: str = ROBOT):
+                 intr: Intrinsics = Intrinsics(), time_step: float = LEARN_TIME_STEP, robot: str = ROBOT):
         from sim_backend.geometric_camera import measure  # noqa: F401 (fail early if missing)
         from sim_backend.world import World
 
@@ -151,10 +178,12 @@ class LearningEnv:
         self.field, self.mount, self.intr, self.robot = field, mount, intr, robot
         self.world = World(field, robots=(robot,), time_step=time_step)
         self.substeps = max(1, int(round(actions.decision_period_s / time_step)))
+        self.check_every = max(1, min(self.substeps, int(round(CHECK_PERIOD / time_step))))
         self._twists = [Twist(*t) for t in actions.twists]
         self.view: SelfView | None = None
         self.decisions = 0
-        self._seq = 0
+        self.physics_steps = 0
+        self._mates: dict[str, tuple[float, float]] = {}
 
     def close(self) -> None:
         self.world.close()
@@ -168,22 +197,35 @@ class LearningEnv:
     def observe(self, previous: SelfView | None = None) -> SelfView:
         from sim_backend.geometric_camera import measure
 
-        state = self.world.snapshot()
-        frame = measure(state, self.robot, self.mount, self.intr)
-        self._seq += 1
+        frame = measure(self.world.snapshot(), self.robot, self.mount, self.intr)
         return view_from_detections(frame, self.intr, previous)
 
     def reset(self, layout: WorldLayout | None = None) -> SelfView:
         layout = layout or random_layout(self.spec, self.rng, self.field, self.robot)
         self.world.reset(layout)
+        self._mates = {TEAMMATE1: tuple(layout.teammate1), TEAMMATE2: tuple(layout.teammate2)}
         self.view = self.observe(None)
         return self.view
 
+    def outcome(self) -> str | None:
+        """The task's outcome now (ground truth), from the two moving bodies only: teammates are
+        static, so they come from the layout."""
+        state = WorldState(robots={self.robot: self.world.robot_pose(self.robot)}, ball=self.world.ball_position(),
+                           teammates=self._mates, field=self.field)
+        return task_outcome(self.spec, state, self.robot)
+
     def step(self, action: int) -> tuple[SelfView, float, str | None]:
-        self.world.set_robot_twist(self.robot, self._twists[action])
-        self.world.step(self.substeps)
+        az = servo_azimuth(self.spec, self.view) if self.view is not None else None
+        self.world.set_robot_twist(self.robot, Twist(*self.actions.twist_for(action, az)))
+        outcome = None
+        done = 0
+        while done < self.substeps and outcome is None:
+            n = min(self.check_every, self.substeps - done)
+            self.world.step(n)
+            done += n
+            outcome = self.outcome()
+        self.physics_steps += done
         self.decisions += 1
         self.view = self.observe(self.view)
-        outcome = task_outcome(self.spec, self.world.snapshot(), self.robot)
         reward = self.spec.reward["value"] if outcome == "success" else 0.0
         return self.view, reward, outcome

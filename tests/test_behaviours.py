@@ -31,14 +31,14 @@ def world():
     w.close()
 
 
-_WEAK_GOAL = pytest.mark.xfail(reason="known weakness of the shipped learned go-to-goal policies (on-policy "
-                               "success 0.35-0.49 in learning): they often stall at the goal's side wall", strict=False)
+_WEAK_GOAL = pytest.mark.xfail(reason="known weakness of the shipped learned GoToBlue policy (30 % of 40 bench "
+                               "trials, GoToYellow 80 %): still below the 90 % target", strict=False)
 
 
 @pytest.mark.timeout(40)
 @pytest.mark.parametrize("task,start,ball", [
     ("GoToBall", (0.0, 0.0, math.pi / 2), (1.2, 0.6)),        # ball out of sight to the right
-    pytest.param("GoToYellow", (0.0, 0.5, math.pi), (-1.0, -1.0), marks=_WEAK_GOAL),  # goal behind the robot
+    ("GoToYellow", (0.0, 0.5, math.pi), (-1.0, -1.0)),  # goal behind the robot
     pytest.param("GoToBlue", (0.5, -0.5, 0.3), (1.0, 1.0), marks=_WEAK_GOAL),
 ])
 def test_learned_goto_modules_reach_their_goal(world, task, start, ball):
@@ -61,8 +61,8 @@ def test_smooth_controllers_do_the_shoot_and_pass_tasks(world, task, start, ball
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(reason="known weakness: the shipped learned ShootYellow policy scores rarely (on-policy success "
-                          "0.05 in learning); the smooth controller does this task", strict=False)
+@pytest.mark.xfail(reason="known weakness: the shipped learned ShootYellow policy scores rarely (3 % of 40 bench "
+                          "trials); the smooth controller does this task", strict=False)
 def test_learned_shoot_scores_from_a_start_behind_the_ball(world):
     r = run_trial("ShootYellow", "learned", MODULES, np.random.default_rng(0), world=world,
                   layout=layout((1.0, 0.2, 0.1), (1.6, 0.2)))
@@ -113,3 +113,22 @@ def test_learned_goto_ball_end_to_end_through_can_and_rendered_camera(can_channe
     r = run_trial("GoToBall", "learned", MODULES, np.random.default_rng(0), camera="rendered", stack="can",
                   layout=layout((0.0, 0.0, 0.0), (1.0, 0.2)), max_time=10.0, can_channel=can_channel)
     assert r.success, (r.outcome, r.time_s)
+
+
+@pytest.mark.timeout(10)
+def test_smooth_push_line_never_needs_a_robot_inside_a_wall():
+    from inference.smooth import BEHIND, push_direction, reachable
+    from robot.field import FieldSpec
+
+    f = FieldSpec()
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        ball = (rng.uniform(-2.7, 2.7), rng.uniform(-1.7, 1.7))
+        ux, uy = push_direction(f, ball, (3.0, 0.0))
+        assert math.hypot(ux, uy) == pytest.approx(1.0)
+        if reachable(f, ball[0] - BEHIND * ux, ball[1] - BEHIND * uy):
+            continue
+        # Only a ball pinned in a corner may have no reachable approach point at all.
+        assert abs(ball[0]) > 2.6 and abs(ball[1]) > 1.6, ball
+    # In the open field the line goes straight to the target.
+    assert push_direction(f, (0.0, 0.0), (3.0, 0.0)) == pytest.approx((1.0, 0.0))

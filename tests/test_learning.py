@@ -43,16 +43,16 @@ def test_shipped_values_are_a_mountain_highest_at_the_goal():
     assert v[5] == max(v) and v[5] > v[3] > v[0]
     for name in ("GoToYellow", "GoToBlue"):
         v = m.value_table(name)
-        # "At the goal" is within 0.9 m of the mouth: the goal's y in bins 3..5. The peak is
-        # there; bin 5 alone (< 0.45 m) is mostly the robot jammed against the goal's side wall.
+        # "At the goal" is within 0.8 m of the mouth, facing it: the goal's y in bins 3..5.
         assert int(np.argmax(v)) in (3, 4, 5), name
-        assert max(v[3:6]) > 5 * max(v[0], v[1], v[6]), name
+        assert v[0] < v[1] < v[2] < v[3], name  # rising all the way in from far away
+        assert max(v[3:6]) > 2 * max(v[0], v[1], v[6]), name
 
 
 @pytest.mark.timeout(10)
 @pytest.mark.parametrize("name", [
-    pytest.param("ShootYellow", marks=pytest.mark.xfail(reason="shipped shoot modules learned weakly (on-policy success 0.05-0.10)", strict=False)),
-    pytest.param("ShootBlue", marks=pytest.mark.xfail(reason="shipped shoot modules learned weakly (on-policy success 0.05-0.10)", strict=False)),
+    "ShootYellow",
+    pytest.param("ShootBlue", marks=pytest.mark.xfail(reason="shipped ShootBlue learned weakly (on-policy success 0.00)", strict=False)),
     "PassToTeammate1", "PassToTeammate2"])
 def test_shoot_and_pass_values_peak_with_the_ball_near(name):
     m = load_artifact()
@@ -88,3 +88,36 @@ def test_learn_and_bench_commands_have_help(capsys):
         assert e.value.code == 0
     out = capsys.readouterr().out
     assert "--experience" in out and "--trials" in out and "--plot" in out
+
+
+@pytest.mark.timeout(30)
+def test_the_learning_time_step_pushes_the_ball_as_the_fine_one():
+    """Learning runs the physics at 1/60 s; a robot pushing the ball must move it as at 1/240 s."""
+    from robot.field import Pose2D, WorldLayout
+    from robot.kinematics import Twist
+    from sim_backend.learning_env import LEARN_TIME_STEP
+    from sim_backend.world import World
+
+    ends = []
+    for ts in (1.0 / 240.0, LEARN_TIME_STEP):
+        lay = WorldLayout(ball=(0.5, 0.1))
+        lay.performer, lay.observer = Pose2D(0.0, 0.0, 0.0), Pose2D(9.0, 9.0, 0.0)
+        with World(robots=("performer",), time_step=ts) as w:
+            w.reset(lay)
+            w.set_robot_twist("performer", Twist(0.5, 0.0, 0.0))
+            w.step(int(round(3.0 / ts)))
+            ends.append(w.ball_position())
+    (x0, y0), (x1, y1) = ends
+    assert x0 > 1.2  # really pushed, not left behind
+    assert abs(x1 - x0) < 0.1 and abs(y1 - y0) < 0.1, ends
+
+
+@pytest.mark.timeout(10)
+def test_servoed_actions_turn_toward_the_object():
+    actions = load_action_set()
+    a = actions.names.index("approach")
+    vx, vy, wz = actions.twist_for(a, 0.2)
+    assert vx > 0 and wz == pytest.approx(actions.gain(a) * 0.2) and actions.gain(a) > 0
+    assert actions.twist_for(a, None) == actions.twists[a]  # out of view: the plain twist
+    f = actions.names.index("forward")
+    assert actions.twist_for(f, 0.3) == actions.twists[f]

@@ -98,7 +98,7 @@ def _write_toml(tmp_path, text):
 
 
 def test_bad_module_definitions_are_refused_with_the_key(tmp_path):
-    p = _write_toml(tmp_path, lambda s: s.replace("discount = 0.9\n", "discount = 1.5\n", 1))
+    p = _write_toml(tmp_path, lambda s: s.replace("discount = 0.95\n", "discount = 1.5\n", 1))
     with pytest.raises(ModuleSpecError, match="GoToBall.discount"):
         load_module_specs(p)
     p = _write_toml(tmp_path, lambda s: s.replace('kind = "y", objects = ["ball"], edges = "y" }]\npolicy', 'kind = "z", objects = ["ball"], edges = "y" }]\npolicy', 1))
