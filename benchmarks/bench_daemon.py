@@ -4,6 +4,11 @@
   listener on the same virtual channel; the time from the signal to the first frame batch that
   commands every wheel to zero, and to every axis being told IDLE. Targets: <= 0.2 s.
 * SIGTERM -> process exit: ``intentbot run --sim`` as a subprocess. Target: <= 1 s.
+* SIGKILL -> wheels stopped: the daemon on a real-robot style config, its ODrive nodes in another
+  process (``intentbot sim`` on udp_multicast inside a private network namespace, tests/netns.py),
+  driving by teleop when it is killed; the time until every wheel's encoder velocity is zero and
+  every axis reports IDLE (tests/sigkill_probe.py). Target: watchdog timeout (0.2 s) + at most
+  one heartbeat period (0.1 s). Skipped (reported) where no network namespace can be made.
 * CPU: the daemon's own stages (perception = detection + tracking + publishing, inference,
   control) measured per thread with ``time.thread_time``, apart from the rendered simulation
   (PyBullet rendering and physics run in the simulation's runner thread), as % of one core over
@@ -100,6 +105,33 @@ def sigterm_to_zero(repeats: int = 5) -> tuple[list[float], list[float]]:
     return to_zero, to_idle
 
 
+def sigkill_to_stop(repeats: int = 2) -> dict:
+    """Seconds from SIGKILL of a driving daemon to all wheels at zero / all axes IDLE."""
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    import netns
+    from test_daemon_sigkill import GROUP, WATCHDOG_S, robot_config
+
+    reason = netns.unavailable_reason()
+    if reason:
+        return {"skipped": reason}
+    zero, idle = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="bench-sigkill-") as tmp:
+            cfg = robot_config(Path(tmp))
+            sim = [sys.executable, "-m", "robot.cli", "sim", "--can-interface", "udp_multicast", "--can-channel", GROUP,
+                   "--camera", "none", "--performer", "still", "--watchdog", str(WATCHDOG_S), "--seconds", "18", "--json"]
+            probe = [sys.executable, str(ROOT / "tests" / "sigkill_probe.py"), "--group", GROUP, "--config", str(cfg),
+                     "--port", str(free_port())]
+            _, res = netns.run_in_netns([sim, probe], delays=[0.0, 1.0], timeout=60, cwd=str(ROOT))
+            out = json.loads(res.stdout.strip().splitlines()[-1]) if res.stdout.strip() else {"ok": False}
+            if out.get("ok"):
+                zero.append(out["kill_to_all_zero_s"])
+                idle.append(out["kill_to_all_idle_s"])
+    return {"to_zero_s": zero, "to_idle_s": idle, "watchdog_s": WATCHDOG_S, "heartbeat_s": 0.1}
+
+
 def rss_mb(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -139,6 +171,7 @@ def main() -> int:
 
     logging.basicConfig(level=logging.WARNING)
     to_zero, to_idle = sigterm_to_zero()
+    kill = sigkill_to_stop()
     runs = [run_subprocess(20.0)] + [run_subprocess(3.0) for _ in range(2)]
     exits = [r["exit_s"] for r in runs]
     main_run = runs[0]
@@ -150,6 +183,11 @@ def main() -> int:
     rows = [("SIGTERM -> zero setpoints (s)", f"{zs['median']:.4f}", f"{zs['p99']:.4f}", "<= 0.2"),
             ("SIGTERM -> all axes IDLE (s)", f"{ids['median']:.4f}", f"{ids['p99']:.4f}", ""),
             ("SIGTERM -> process exit (s)", f"{es['median']:.3f}", f"{es['p99']:.3f}", "<= 1"),
+            *([("SIGKILL -> all wheels zero (s)", f"{stats(kill['to_zero_s'])['median']:.3f}",
+                f"{stats(kill['to_zero_s'])['p99']:.3f}", "<= 0.3"),
+               ("SIGKILL -> all axes IDLE (s)", f"{stats(kill['to_idle_s'])['median']:.3f}",
+                f"{stats(kill['to_idle_s'])['p99']:.3f}", "<= 0.3")] if kill.get("to_zero_s") else
+              [("SIGKILL -> wheels stopped", kill.get("skipped", "no successful run"), "", "")]),
             ("perception CPU (% core)", f"{pct['perception']:.1f}", "", ""),
             ("inference CPU (% core)", f"{pct['inference']:.1f}", "", ""),
             ("control CPU (% core)", f"{pct['control']:.1f}", "", ""),
@@ -161,7 +199,8 @@ def main() -> int:
     write("daemon", {"sigterm_to_zero_s": zs, "sigterm_to_idle_s": ids, "sigterm_to_exit_s": es,
                      "stage_cpu_percent_of_core": pct, "stage_cpu_s": cpu, "wall_s": wall, "frames_per_s": fps,
                      "rss_mb": main_run["rss_mb"], "process_cpu_percent_incl_sim": main_run["process_pct"], "exit_codes": [r["rc"] for r in runs],
-                     "sigkill": "not measured here: see the watchdog test in tests/test_sim_in_the_loop.py"})
+                     "sigkill": kill, "sigkill_to_zero_s": stats(kill["to_zero_s"]) if kill.get("to_zero_s") else None,
+                     "sigkill_to_idle_s": stats(kill["to_idle_s"]) if kill.get("to_idle_s") else None})
     return 0
 
 
