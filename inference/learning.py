@@ -12,7 +12,7 @@ the geometric camera), with the experience budget ``E`` decisions:
    iteration with the module's discount gives Q and the greedy policy.
 3. **On-policy refinement** (rounds of the rest, epsilon 0.3, 0.15, 0.1, 0.05): epsilon-greedy
    rollouts of the current policy from random restarts, added to the model, re-planned after
-   each round. The rounds with epsilon <= 0.1 also count transitions between **value states**
+   each round. All these rounds also count transitions between **value states**
    (Table 1's variables), into success and failure: the on-policy model P(s'|s) over value states.
 4. **V over value states** = policy evaluation of the learned policy on that aggregated on-policy
    model: V = p_success * r + gamma * P V (solved exactly). This is the V that inference looks up:
@@ -42,7 +42,7 @@ EXPLORE_FRACTION = 0.4
 EXPLORE_ROLLOUT = 30  # decisions per random rollout
 EXPLORE_HOLD = 6  # a random action is held 1..EXPLORE_HOLD decisions
 REFINE_EPSILONS = (0.3, 0.15, 0.1, 0.05)
-VALUE_EPSILON = 0.1  # rounds at or below this epsilon count the value-state model
+VALUE_EPSILON = 0.3  # rounds at or below this epsilon count the value-state model (all: more successes seen)
 VI_TOLERANCE = 1e-6
 VI_MAX_ITERATIONS = 2000
 
