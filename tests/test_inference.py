@@ -71,19 +71,23 @@ def test_each_observed_robot_has_its_own_reliabilities(modules):
     assert out[1].g["GoToBall"] > out[2].g["GoToBall"]
 
 
+def _require_value_function(modules, truth):
+    """No method can recognise a module whose learned V is the same everywhere: that is a fact of
+    the shipped artifact, not of inference, and the test says so instead of failing on it."""
+    v = modules.value_table(truth)
+    if float(v.max()) <= float(v.min()):
+        pytest.xfail(f"the shipped artifact's {truth} value function is constant ({float(v.max())}): "
+                     f"nothing rises, so {truth} cannot be inferred until the module learns success")
+
+
 def _trials(path, seeds, modules):
     sc = load_scenario(path)
+    _require_value_function(modules, sc.truth)
     return sc, [run_trial(sc, s, camera="geometric", modules=modules) for s in seeds]
 
 
-_ROWS = [pytest.param(label, stem, marks=pytest.mark.xfail(
-    reason="known weakness, measured: the far yellow goal, seen obliquely from the observer's post, is located by its "
-           "near corner and ShootYellowGoal is right on about half the trials (see the Table 2 run)", strict=False))
-    if label == "ShootYellowGoal" else (label, stem) for label, stem in TABLE2_ROWS]
-
-
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("label, stem", _ROWS)
+@pytest.mark.parametrize("label, stem", TABLE2_ROWS)
 def test_table2_rows_value_method_right_on_most(label, stem, modules):
     sc, results = _trials(SCENARIO_DIR / f"{stem}.toml", range(3), modules)
     right = sum(r.methods["value"].success for r in results)

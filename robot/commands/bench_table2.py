@@ -94,7 +94,13 @@ def run_experiment(rows: list[tuple[str, str]], trials: int, seed: int, out: Pat
     finally:
         bar.close()
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"camera": camera, "noise_scale": noise_scale, "drop_rate": drop_rate, "seed": seed, "scenarios": []}
+    from inference.artifact import load_artifact
+
+    art = load_artifact(artifact or None)  # the figures mean nothing without the modules they used
+    doc = {"camera": camera, "noise_scale": noise_scale, "drop_rate": drop_rate, "seed": seed,
+           "artifact": {"source": str(art.source), "created": art.meta.get("created"),
+                        "code_version": art.meta.get("code_version"), "seed": art.meta.get("seed")},
+           "scenarios": []}
     for label, _ in rows:
         rs = sorted(results[label], key=lambda r: r.seed)
         entry = summarise(label, scenarios[label].truth, rs)
