@@ -69,6 +69,8 @@ class CoordinateTransformEstimator:
         self._prev: dict[str, tuple[float, float]] = {}
         self._prev_stamp: float | None = None
         self._side: dict[str, int] = {}
+        #: The last estimated view (diagnostics read it; None before the first estimate).
+        self.last_view: SelfView | None = None
         self._radius = {"ball": field.ball_radius, "teammate1": field.teammate_radius, "teammate2": field.teammate_radius}
 
     def estimate(self, frame: TrackFrame, perf: Track) -> SelfView | None:
@@ -115,7 +117,8 @@ class CoordinateTransformEstimator:
             objects[name] = ObjectView(y=float(y), azimuth=az, visibility=vis)
         for name, side in self._side.items():
             objects.setdefault(name, ObjectView(side=side))
-        return SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+        self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+        return self.last_view
 
     def _update_heading(self, stamp: float, rel: dict[str, tuple[float, float]]) -> None:
         prev, prev_stamp = self._prev, self._prev_stamp

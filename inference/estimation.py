@@ -34,6 +34,20 @@ positions:
   is in view when its azimuth is within half the (observer's own) horizontal field of view; out
   of view it keeps the side it is on, as in Fig. 13.
 
+Ranging (``ranging="size"``, the default): the local-scale rule above turns row differences into
+depth with ONE scale taken at the performer, which badly under-estimates far objects (measured:
+a goal's estimated row off by 25-45 px, its y bin right in under 20 % of frames,
+``benchmarks/bench_estimation.py``). So every object of known size is ranged the way the
+performer is, by its own apparent size: a body of known diameter D that appears w px wide is
+about ``fx * D / w`` away (the ball: its larger image extent, a sphere's visible diameter; a goal:
+its known mouth height through its image height, ``fy * H / h``), along the bearing of its
+image column. Performer -> object is then the difference of those two rough points. It is still
+no floor model and no calibration: the same pinhole rule for every object, the observer's own
+focal length, the objects' known sizes. A ball partly hidden behind the performer (the usual
+sight while the performer pushes it away from the observer) keeps its full width, so it is not
+thrown far back as its cut-off lowest row would throw it. ``ranging="local"`` keeps the
+one-scale rule.
+
 Every quantity is rough; what matters is that it moves the right way when the performer approaches
 or turns to an object, which is what V's temporal difference needs.
 """
@@ -42,7 +56,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from inference.view import ObjectView, SelfView
+from inference.view import ObjectView, SelfView, azimuth_of_column
 from robot.camera_model import CameraMount, Intrinsics, floor_row
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec
 from robot.observation import Track, TrackFrame, TrackStatus, Visibility
@@ -93,6 +107,33 @@ def offset_from_performer(perf: Track, obj: Track, scale: LocalScale, body_radiu
     return lateral, depth
 
 
+def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics) -> float:
+    """Rough distance (m) observer camera -> object centre from the object's apparent size:
+    ``fx * D / w`` for a body of known diameter D (the ball: its larger image extent, since a
+    sphere partly hidden behind something keeps its diameter in the other direction; a robot or
+    a teammate: its width), ``fy * H / h`` for a goal of known mouth height H."""
+    if name in (YELLOW_GOAL, BLUE_GOAL):
+        return intr.fy * field.goal_height / max(t.height, 2.0)
+    if name == BALL:
+        return intr.fx * 2.0 * field.ball_radius / max(t.width, t.height, 2.0)
+    radius = field.teammate_radius if name in (TEAMMATE1, TEAMMATE2) else field.robot_radius
+    return intr.fx * 2.0 * radius / max(t.width, 2.0)
+
+
+def sized_offset(perf: Track, obj: Track, name: str, field: FieldSpec, intr: Intrinsics) -> tuple[float, float]:
+    """Rough floor offset performer centre -> object centre (m; lateral + right in the
+    observer's image, depth + away from the observer), each ranged by its apparent size
+    (:func:`apparent_range`) along the bearing of its image column."""
+    def point(t: Track, n: str) -> tuple[float, float]:
+        d = apparent_range(t, n, field, intr)
+        b = azimuth_of_column(t.u, intr)
+        return -d * math.sin(b), d * math.cos(b)
+
+    px, pz = point(perf, PERFORMER)
+    ox, oz = point(obj, name)
+    return ox - px, oz - pz
+
+
 def direction(lateral: float, depth: float) -> float:
     """Direction of a local offset, rad counter-clockwise (+left) from 'away from the observer'."""
     return math.atan2(-lateral, depth)
@@ -115,7 +156,11 @@ class PerformerViewEstimator:
 
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
                  field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
-                 heading_mode: str = "ball_or_motion", deadband_px: float = 6.0, deadband_rad: float = 0.06):
+                 heading_mode: str = "ball_or_motion", deadband_px: float = 6.0, deadband_rad: float = 0.06,
+                 ranging: str = "size"):
+        if ranging not in ("size", "local"):
+            raise ValueError(f"ranging must be 'size' or 'local', got {ranging!r}")
+        self.ranging = ranging
         if heading_mode not in ("ball_or_motion", "motion"):
             raise ValueError(f"heading_mode must be 'ball_or_motion' or 'motion', got {heading_mode!r}")
         self.heading_mode = heading_mode
@@ -123,6 +168,8 @@ class PerformerViewEstimator:
         #: Objects the observer itself saw in the last estimated frame: for the others the
         #: estimate says nothing (not "out of the performer's view": unknown).
         self.last_observed: frozenset[str] = frozenset()
+        #: The last estimated view (diagnostics read it; None before the first estimate).
+        self.last_view: SelfView | None = None
         self._held: dict[str, tuple[float, float]] = {}
         self.mount = mount or CameraMount()
         self.intr = intr or Intrinsics()
@@ -157,7 +204,11 @@ class PerformerViewEstimator:
         offsets: dict[str, tuple[float, float]] = {}
         for name in SEEN_OBJECTS:
             t = _best(frame.of(name))
-            if t is not None:
+            if t is None:
+                continue
+            if self.ranging == "size":
+                offsets[name] = sized_offset(performer, t, name, self.field, self.intr)
+            else:
                 offsets[name] = offset_from_performer(performer, t, scale, r, self.object_radius[name])
         dt = None if self._prev_stamp is None else frame.stamp - self._prev_stamp
         self._update_heading(frame.stamp, offsets)
@@ -189,7 +240,8 @@ class PerformerViewEstimator:
             # An object the observer no longer sees: the performer's view of it is unknown; keep
             # the side it was last on (out of view for the modules).
             objects.setdefault(name, ObjectView(side=side))
-        return SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+        self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
+        return self.last_view
 
     def _deadband(self, name: str, y: float, az: float) -> tuple[float, float]:
         """Backlash on the estimated row (px) and azimuth (rad): a change smaller than the

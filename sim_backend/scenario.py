@@ -394,14 +394,19 @@ def _score(times: list[float], answers: list[str | None], truth: str) -> MethodR
 
 
 def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modules=None, record: bool = False,
-              noise_scale: float = 1.0, drop_rate: float | None = None, config=None) -> TrialResult:
+              noise_scale: float = 1.0, drop_rate: float | None = None, config=None, probe=None) -> TrialResult:
     """One demonstration of ``scenario`` watched by the observer; both methods on the same tracks.
 
     The performer's controller drives the World by twist (fast); the observer watches at 30 Hz
     through its rendered camera (``camera="rendered"``) or the geometric path
     (``"geometric"``), with the scenario's detection noise (x ``noise_scale``) and frame drops
     (``drop_rate`` overrides the scenario's), through perception (detector + tracker) into the
-    proposed engine and the baseline, and turns to keep the performer in view."""
+    proposed engine and the baseline, and turns to keep the performer in view.
+
+    ``probe``: an optional diagnostic callable ``probe(state, tracks, engine, baseline)`` called
+    every frame after both methods stepped (``state``: the world's TRUE state at the frame). It
+    may only read; the methods never see anything from it (benchmarks/bench_estimation.py uses it
+    to compare the estimated views with the performer's true view)."""
     import numpy as np
 
     from inference.artifact import load_artifact
@@ -479,6 +484,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
             bests = baseline.step(tracks)
             value = _main_estimate(ests)
             trans = _main_estimate(bests)
+            if probe is not None:
+                probe(state, tracks, engine, baseline)
             times.append(t)
             answers["value"].append(value.intention if value else None)
             answers["transition"].append(trans.intention if trans else None)

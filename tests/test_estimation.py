@@ -1,5 +1,10 @@
 """The proposed state estimation on tracks made by projecting real field geometry through the
-observer's camera model (the same pinhole the simulation renders with)."""
+observer's camera model (the same pinhole the simulation renders with).
+
+These synthetic tracks are unclipped point sets (a goal may reach far outside the image, the ball
+is a cylinder), so their sizes mean nothing for the default size ranging: they test the row,
+heading and in-view rules with ``ranging="local"``; tests/test_fidelity.py checks the default
+ranging on real simulated trials against the performer's true view."""
 import math
 
 import numpy as np
@@ -52,7 +57,7 @@ def test_local_scale_recovers_the_distance_of_a_robot_from_its_width():
 def test_performer_approaching_the_ball_makes_its_estimated_ball_row_rise(side):
     obs = Pose2D(0.5, 1.8 * side, -side * math.pi / 2)  # looking across the field
     ball = (-1.0, 0.0)
-    est = PerformerViewEstimator(MOUNT, INTR, F)
+    est = PerformerViewEstimator(MOUNT, INTR, F, ranging="local")
     ys, dists = [], []
     for i in range(60):
         t = i / 30.0
@@ -74,7 +79,7 @@ def test_performer_approaching_the_ball_makes_its_estimated_ball_row_rise(side):
 @pytest.mark.timeout(20)
 def test_heading_from_motion_decides_what_is_in_view_and_theta_tracks_alignment():
     obs = Pose2D(0.0, 1.9, -math.pi / 2)
-    est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="motion")
+    est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="motion", ranging="local")
     ball = (-1.2, 0.0)
     # The performer drives toward the blue goal (-x) behind the ball: ball and goal both ahead,
     # nearly aligned (theta small); a later segment it drives away (+x): both behind it, out of view.
@@ -96,7 +101,7 @@ def test_heading_from_motion_decides_what_is_in_view_and_theta_tracks_alignment(
 @pytest.mark.timeout(20)
 def test_default_heading_faces_the_ball_while_it_is_away_and_follows_motion_when_at_its_feet():
     obs = Pose2D(0.0, 1.9, -math.pi / 2)
-    est = PerformerViewEstimator(MOUNT, INTR, F)
+    est = PerformerViewEstimator(MOUNT, INTR, F, ranging="local")
     ball = (-1.2, 0.0)
     fr = _frame(0.0, obs, Pose2D(0.2, -0.5, 2.0), ball)  # strafing round: faces the ball
     view = est.estimate(fr, fr.of("performer")[0])

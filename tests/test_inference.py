@@ -60,7 +60,8 @@ def test_nothing_seen_means_unknown(modules):
 @pytest.mark.timeout(20)
 def test_each_observed_robot_has_its_own_reliabilities(modules):
     eng = IntentionEngine(modules)
-    ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 14.0, 14.0)
+    # The ball's apparent size puts it at the performer's range (both ~2.8 m from the observer).
+    ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
     for i in range(30):
         # robot 1 drives toward the ball (its lower edge and the ball's converge); robot 2 stays put
         p1 = _perf(1, u=220.0 - 3.0 * i, bottom=150.0)

@@ -1,0 +1,59 @@
+"""Estimation fidelity against the simulation's truth (sim_backend.fidelity): the performer's
+estimated view must agree with the view it really has, on real trials (PyBullet world, geometric
+observer camera, real tracker). Floors sit below what benchmarks/bench_estimation.py measures
+(value: y bin 0.57-0.68, y trend 0.77-0.86 over 3 trials), so a regression of the estimate fails."""
+import pytest
+
+from inference.artifact import load_artifact
+from robot.config import load_config
+from robot.field import BALL
+from sim_backend.fidelity import Fidelity, compare_views, mean_rate, trial_fidelity
+from sim_backend.scenario import table2_scenarios
+from inference.view import ObjectView, SelfView
+from robot.observation import Visibility
+
+
+@pytest.fixture(scope="module")
+def fidelity():
+    modules = load_artifact()
+    rows = dict(table2_scenarios())
+    out = {}
+    for label in ("ShootBlueGoal2", "PassToTeammate1"):
+        tot = {"value": Fidelity(), "transition": Fidelity()}
+        for seed in (0, 1):
+            f = trial_fidelity(rows[label], seed, camera="geometric", modules=modules)
+            for k in tot:
+                tot[k].merge(f[k])
+        out[label] = tot
+    return out
+
+
+@pytest.mark.timeout(60)
+def test_proposed_estimate_agrees_with_the_performers_true_view(fidelity):
+    for label, tot in fidelity.items():
+        v = tot["value"]
+        assert v.frames > 100, label
+        assert mean_rate(v.in_view) >= 0.75, (label, v.summary())
+        assert mean_rate(v.y_bin) >= 0.5, (label, v.summary())
+        assert mean_rate(v.y_trend) >= 0.6, (label, v.summary())
+        assert v.y_bin[BALL].rate >= 0.7, (label, v.summary())
+        # The baseline is scored on the same frames (its own estimate).
+        assert tot["transition"].frames > 100
+
+
+@pytest.mark.timeout(10)
+def test_compare_views_counts_agreement_and_disagreement():
+    specs = load_artifact().specs
+    true = SelfView({BALL: ObjectView(y=200.0, azimuth=0.0, visibility=Visibility.FULL)})
+    same = SelfView({BALL: ObjectView(y=205.0, azimuth=0.02, visibility=Visibility.FULL)})
+    far = SelfView({BALL: ObjectView(y=40.0, azimuth=0.02, visibility=Visibility.FULL)})
+    out = SelfView({BALL: ObjectView(side=1)})
+    f = Fidelity()
+    compare_views(true, same, frozenset({BALL}), specs, f)
+    compare_views(true, far, frozenset({BALL}), specs, f)
+    compare_views(true, out, frozenset({BALL}), specs, f)
+    compare_views(true, far, frozenset(), specs, f)  # not observed: not scored
+    assert f.frames == 4
+    assert (f.in_view[BALL].hits, f.in_view[BALL].n) == (2, 3)
+    assert (f.y_bin[BALL].hits, f.y_bin[BALL].n) == (1, 2)
+    assert (f.state["GoToBall"].hits, f.state["GoToBall"].n) == (1, 3)
