@@ -20,16 +20,33 @@ State estimation (Figs. 20, 21):
   same :func:`inference.modules.value_state`, debounced like the proposed method's.
 
 Inference by state-transition probabilities: every ``period_s`` (the modules' decision period,
-the time step their P(s'|s) was counted at) the module's value state is sampled and the observed
-transition s -> s' (staying included) is scored under the module's on-policy model
-``transition_matrix(name)``, smoothed with ``alpha`` per entry (a transition never seen in
-learning is unlikely, not impossible), as a log-likelihood RATIO against a uniform transition over
-that module's S states: ``log(S * P(s'|s))``. The ratio makes modules with different state counts
-comparable. The scores are summed over a sliding ``window_s``; the most likely module (largest
-sum, above 0 = better than chance) is the intention; with no transition in the window, or none
-better than chance, the answer is None ("unknown"). For the output record, ``g`` carries the
-softmax of the window scores (a posterior over modules under a flat prior), ``values`` the
-modules' V of the estimated state.
+the time step their transitions were counted at) each module's value state is sampled; when it
+CHANGED since the last sample, the change s -> s' is scored under the module's on-policy model,
+as a log-likelihood RATIO against a change to any other state at random::
+
+    P(s'|s, moved) = (C[s, s'] + alpha) / (sum_{j != s} C[s, j] + alpha (S - 1))
+    score          = log((S - 1) * P(s'|s, moved))
+
+with C the module's on-policy transition COUNTS (``value_counts``) and Laplace smoothing
+``alpha`` (default 1). Three choices, each fixing a way the earlier version was broken (it scored
+``log(S * P(s'|s))`` on every sample, staying included, and got ~0 % on every row even where the
+performer runs the observer's own policy):
+
+- staying is not scored: a performer whose estimated state sits still for seconds says nothing
+  about which task it does (the proposed method's "V unchanged" is likewise no evidence). Scored,
+  staying rewarded the module whose matrix row had the biggest self-probability;
+- a state the module never left in learning (no counts: the artifact gives it an identity row)
+  gets the uniform prior, score 0, instead of ``log(S)`` for every frame spent in it, which made
+  the 294-state shoot/pass modules win whenever the performer sat in a state their policy never
+  visited;
+- the ratio over (S - 1) other states keeps modules of different state counts comparable.
+
+The scores are summed over a sliding ``window_s``; the most likely module (largest sum, above 0 =
+better than chance) is the intention; with no change in the window, or none better than chance,
+the answer is None ("unknown"). For the output record, ``g`` carries the softmax of the window
+scores (a posterior over modules under a flat prior), ``values`` the modules' V of the estimated
+state. :class:`TransitionScorer` is that scoring alone, so it can also be fed the TRUE states in
+the simulation (an oracle run, ``benchmarks/bench_estimation.py --oracle``).
 """
 from __future__ import annotations
 
@@ -140,14 +157,81 @@ class CoordinateTransformEstimator:
             self.heading = math.atan2(self._vel[1], self._vel[0])
 
 
+def change_log_ratio(counts: np.ndarray, alpha: float = 1.0) -> np.ndarray:
+    """(S, S) log-likelihood ratio of a CHANGE s -> s' (s' != s) under a module's on-policy
+    counts against a change to one of the other S - 1 states at random (see the module
+    docstring). The diagonal (staying) is 0, and so is every entry of a row never left."""
+    c = np.nan_to_num(np.asarray(counts, dtype=float), nan=0.0)
+    s = c.shape[0]
+    off = c.copy()
+    np.fill_diagonal(off, 0.0)
+    moved = off.sum(axis=1, keepdims=True)
+    p = (off + alpha) / (moved + alpha * max(s - 1, 1))
+    lr = np.log(max(s - 1, 1) * p)
+    lr[moved[:, 0] <= 0] = 0.0  # never left in learning: uniform prior, no evidence
+    np.fill_diagonal(lr, 0.0)
+    return lr
+
+
+def module_counts(modules, name: str) -> np.ndarray:
+    """A module's (S, S) on-policy transition counts: ``value_counts`` when the artifact has
+    them, else its transition matrix with identity rows (never visited) zeroed."""
+    n_states = None
+    if hasattr(modules, "value_counts"):
+        try:
+            spec = {s.name: s for s in modules.specs}[name]
+            n_states = spec.n_states
+            return np.asarray(modules.value_counts(name), dtype=float)[:, :n_states]
+        except (KeyError, AttributeError):
+            pass
+    p = np.nan_to_num(np.asarray(modules.transition_matrix(name), dtype=float), nan=0.0)
+    ident = np.isclose(np.diag(p), 1.0)
+    p[ident] = 0.0
+    return p
+
+
+class TransitionScorer:
+    """The state-transition scoring of one observed performer (see the module docstring):
+    ``observe(stamp, states)`` takes this frame's value state per module and returns
+    (intention or None, candidates best first, posterior per module)."""
+
+    def __init__(self, names, log_ratio: dict, period_s: float, window_s: float):
+        self.names, self.log_ratio = tuple(names), log_ratio
+        self.period_s, self.window_s = period_s, window_s
+        self.sampled: dict[str, int | None] = {n: None for n in self.names}
+        self.next_sample = -math.inf
+        self.scores: deque = deque()  # (stamp, {name: llr})
+
+    def observe(self, stamp: float, states) -> tuple[str | None, tuple[str, ...], dict[str, float]]:
+        if stamp >= self.next_sample and all(states.get(n) is not None for n in self.names):
+            self.next_sample = stamp + self.period_s
+            inc = {}
+            for n in self.names:
+                s_prev, s_now = self.sampled[n], states[n]
+                if s_prev is not None and s_now != s_prev:
+                    inc[n] = float(self.log_ratio[n][s_prev, s_now])
+                self.sampled[n] = s_now
+            if inc:
+                self.scores.append((stamp, inc))
+        while self.scores and self.scores[0][0] < stamp - self.window_s:
+            self.scores.popleft()
+        total = {n: sum(sc[1].get(n, 0.0) for sc in self.scores) for n in self.names}
+        if not self.scores:
+            return None, (), {n: 0.0 for n in self.names}
+        m = max(total.values())
+        z = sum(math.exp(total[n] - m) for n in self.names)
+        post = {n: math.exp(total[n] - m) / z for n in self.names}
+        ranked = sorted(self.names, key=lambda n: (-total[n], self.names.index(n)))
+        cands = tuple(n for n in ranked if total[n] > 0.0)
+        return (cands[0] if cands else None), cands, post
+
+
 class _Robot:
     def __init__(self, eng: "TransitionBaseline"):
         self.estimator = CoordinateTransformEstimator(eng.mount, eng.intr, eng.field)
         self.state: dict[str, int | None] = {n: None for n in eng.names}
         self.pending: dict[str, tuple[int | None, int]] = {n: (None, 0) for n in eng.names}
-        self.sampled: dict[str, int | None] = {n: None for n in eng.names}
-        self.next_sample = -math.inf
-        self.scores: deque = deque()  # (stamp, {name: llr})
+        self.scorer = eng.new_scorer()
         self.last_seen = -math.inf
 
 
@@ -155,21 +239,15 @@ class TransitionBaseline:
     """The section 4.3 method for every observed performer (see the module docstring)."""
 
     def __init__(self, modules, mount: CameraMount | None = None, intr: Intrinsics | None = None,
-                 field: FieldSpec | None = None, period_s: float | None = None, window_s: float = 3.0,
-                 alpha: float = 1e-3, debounce_frames: int = 2, forget_after_s: float = 2.0):
+                 field: FieldSpec | None = None, period_s: float | None = None, window_s: float = 6.0,
+                 alpha: float = 1.0, debounce_frames: int = 2, forget_after_s: float = 2.0):
         from inference.modules import value_state
 
         self._value_state = value_state
         self.names = tuple(modules.names)
         self.specs = {s.name: s for s in modules.specs}
         self.tables = {n: np.asarray(modules.value_table(n), dtype=float) for n in self.names}
-        self.log_ratio = {}
-        for n in self.names:
-            p = np.asarray(modules.transition_matrix(n), dtype=float)
-            s = p.shape[0]
-            p = (np.nan_to_num(p, nan=0.0) + alpha)
-            p = p / p.sum(axis=1, keepdims=True)
-            self.log_ratio[n] = np.log(s * p)
+        self.log_ratio = {n: change_log_ratio(module_counts(modules, n), alpha) for n in self.names}
         actions = getattr(modules, "actions", None)
         self.period_s = period_s if period_s is not None else float(getattr(actions, "decision_period_s", 0.2) or 0.2)
         self.mount = mount or CameraMount()
@@ -181,6 +259,10 @@ class TransitionBaseline:
         self.robots: dict[int, _Robot] = {}
         self.dropped: Counter = Counter()
         self._last_stamp = -math.inf
+
+    def new_scorer(self) -> TransitionScorer:
+        """A fresh :class:`TransitionScorer` with this baseline's models and timing."""
+        return TransitionScorer(self.names, self.log_ratio, self.period_s, self.window_s)
 
     def step(self, frame: TrackFrame) -> list[IntentionEstimate]:
         if not isinstance(frame, TrackFrame) or not isinstance(frame.stamp, (int, float)) \
@@ -222,27 +304,7 @@ class TransitionBaseline:
                         robot.pending[n] = (s, k)
                 else:
                     robot.pending[n] = (None, 0)
-        if stamp >= robot.next_sample and all(robot.state[n] is not None for n in self.names):
-            robot.next_sample = stamp + self.period_s
-            inc = {}
-            for n in self.names:
-                s_prev, s_now = robot.sampled[n], robot.state[n]
-                if s_prev is not None:
-                    inc[n] = float(self.log_ratio[n][s_prev, s_now])
-                robot.sampled[n] = s_now
-            if inc:
-                robot.scores.append((stamp, inc))
-        while robot.scores and robot.scores[0][0] < stamp - self.window_s:
-            robot.scores.popleft()
-        total = {n: sum(sc[1].get(n, 0.0) for sc in robot.scores) for n in self.names}
-        intention, cands, post = None, (), {n: 0.0 for n in self.names}
-        if robot.scores:
-            m = max(total.values())
-            z = sum(math.exp(total[n] - m) for n in self.names)
-            post = {n: math.exp(total[n] - m) / z for n in self.names}
-            ranked = sorted(self.names, key=lambda n: (-total[n], self.names.index(n)))
-            cands = tuple(n for n in ranked if total[n] > 0.0)
-            intention = cands[0] if cands else None
+        intention, cands, post = robot.scorer.observe(stamp, robot.state)
         values = {n: (float(self.tables[n][robot.state[n]]) if robot.state[n] is not None else None) for n in self.names}
         return IntentionEstimate(perf.track_id, stamp, values, post, cands, intention,
                                  {n: s for n, s in robot.state.items() if s is not None}, "transition")

@@ -168,6 +168,9 @@ class FidelityProbe:
         self.fid = {"value": Fidelity(), "transition": Fidelity()}
         self._true_prev: SelfView | None = None
         self._seq = 0
+        #: The baseline's scoring fed the TRUE value states (an oracle): answers per frame.
+        self.oracle_answers: list = []
+        self._oracle = None
 
     def __call__(self, state, tracks, engine, baseline) -> None:
         from sim_backend.geometric_camera import measure
@@ -176,6 +179,10 @@ class FidelityProbe:
         self._seq += 1
         true = view_from_detections(own, self.intr, self._true_prev)
         self._true_prev = true
+        if self._oracle is None:
+            self._oracle = baseline.new_scorer()
+        states = {sp.name: value_state(sp, true) for sp in self.specs}
+        self.oracle_answers.append(self._oracle.observe(tracks.stamp, states)[0])
         if engine.robots:
             r = engine.robots[min(engine.robots)]
             v = r.estimator.last_view
@@ -202,6 +209,7 @@ def trial_fidelity(scenario, seed: int, camera: str = "geometric", modules=None,
     probe = FidelityProbe(specs if specs is not None else modules.specs, cfg.mount(), cfg.intrinsics())
     run_trial(scenario, seed, camera=camera, modules=modules, config=cfg, probe=probe,
               noise_scale=noise_scale, drop_rate=drop_rate)
+    probe.fid["oracle_final"] = probe.oracle_answers[-1] if probe.oracle_answers else None
     return probe.fid
 
 

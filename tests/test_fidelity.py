@@ -57,3 +57,22 @@ def test_compare_views_counts_agreement_and_disagreement():
     assert (f.in_view[BALL].hits, f.in_view[BALL].n) == (2, 3)
     assert (f.y_bin[BALL].hits, f.y_bin[BALL].n) == (1, 2)
     assert (f.state["GoToBall"].hits, f.state["GoToBall"].n) == (1, 3)
+
+
+@pytest.mark.timeout(10)
+def test_transition_score_counts_only_changes_and_unvisited_rows_say_nothing():
+    import numpy as np
+
+    from inference.baseline import TransitionScorer, change_log_ratio
+
+    c = np.zeros((4, 4))
+    c[0, 0], c[0, 1], c[1, 2] = 50.0, 10.0, 10.0  # state 3 never visited, 2 never left
+    lr = change_log_ratio(c, alpha=1.0)
+    assert np.all(np.diag(lr) == 0.0)            # staying is no evidence
+    assert np.all(lr[2] == 0.0) and np.all(lr[3] == 0.0)  # never left: uniform prior
+    assert lr[0, 1] > 0.0 > lr[0, 2]             # the learned change is likelier than chance
+    sc = TransitionScorer(["A"], {"A": lr}, period_s=0.2, window_s=6.0)
+    for k in range(20):                           # sitting in an unvisited state: unknown
+        assert sc.observe(k * 0.2, {"A": 3})[0] is None
+    sc.observe(4.0, {"A": 0})
+    assert sc.observe(4.2, {"A": 1})[0] == "A"
