@@ -23,15 +23,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     parser.add_argument("--log-level", default=None, help="stdlib logging level (overrides -v)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    register_modules(sub, COMMAND_MODULES)
+    return parser
+
+
+def register_modules(sub, names, package: str = "robot.commands") -> None:
+    """Let each module ``package.NAME`` add its parser(s) to ``sub``; a module that does not exist
+    is skipped (an import error inside an existing module is not)."""
+    for name in names:
         try:
-            module = importlib.import_module(f"robot.commands.{name}")
+            module = importlib.import_module(f"{package}.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"robot.commands.{name}":
+            if exc.name == f"{package}.{name}":
                 continue
             raise
         module.register(sub)
-    return parser
 
 
 def setup_logging(verbose: int, level: str | None) -> None:

@@ -60,3 +60,22 @@ def run_in_netns(commands: list[list[str]], *, delays: list[float] | None = None
             rc = int(rc_file.read_text().strip()) if rc_file.exists() else -1
             results.append(Result(argv, rc, (d / f"{i}.out").read_text(), (d / f"{i}.err").read_text()))
         return results
+
+
+def vcan_unavailable_reason() -> str | None:
+    """Why the real socketcan path on ``vcan0`` cannot be tested here, or None when it can (the
+    kernel has CAN and vcan0 exists or can be made: we are root on a Linux host)."""
+    import socket
+    import subprocess
+    from pathlib import Path
+
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (OSError, AttributeError):
+        return "kernel has no CAN (AF_CAN unavailable)"
+    if not Path("/sys/class/net/vcan0").exists():
+        made = subprocess.run("modprobe vcan; ip link add dev vcan0 type vcan && ip link set up vcan0",
+                              shell=True, capture_output=True, text=True)
+        if made.returncode != 0:
+            return f"no vcan0 and cannot create it: {made.stderr.strip()}"
+    return None

@@ -3,7 +3,6 @@ in ANOTHER process: over python-can udp_multicast inside a private network names
 machine's kernel has no CAN), and over socketcan vcan0 where the kernel has CAN."""
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -97,22 +96,9 @@ def test_no_node_answers_is_one_clear_line():
     assert res.stderr.strip().splitlines()[-1].startswith("intentbot base drive: no ODrive node answered on udp_multicast:239.74.163.3")
 
 
-def _vcan_reason() -> str | None:
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (OSError, AttributeError):
-        return "kernel has no CAN (AF_CAN unavailable)"
-    if not Path("/sys/class/net/vcan0").exists():
-        made = subprocess.run("modprobe vcan; ip link add dev vcan0 type vcan && ip link set up vcan0",
-                              shell=True, capture_output=True, text=True)
-        if made.returncode != 0:
-            return f"no vcan0 and cannot create it: {made.stderr.strip()}"
-    return None
-
-
 @pytest.mark.timeout(45)
 def test_scan_and_drive_across_processes_socketcan_vcan0():
-    reason = _vcan_reason()
+    reason = netns.vcan_unavailable_reason()
     if reason:
         pytest.skip(reason)
     common = ["--can-interface", "socketcan", "--can-channel", "vcan0", "--nodes", "0,1,2", "--json"]

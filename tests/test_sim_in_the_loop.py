@@ -6,7 +6,6 @@ udp_multicast inside a private network namespace; (d) the same over socketcan vc
 kernel has CAN."""
 import json
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -137,22 +136,9 @@ def test_cross_process_udp_multicast_in_private_netns():
     _check_cross_process(sim_res, drive_res)
 
 
-def _vcan_reason() -> str | None:
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (OSError, AttributeError):
-        return "kernel has no CAN (AF_CAN unavailable)"
-    if not Path("/sys/class/net/vcan0").exists():
-        made = subprocess.run("modprobe vcan; ip link add dev vcan0 type vcan && ip link set up vcan0",
-                              shell=True, capture_output=True, text=True)
-        if made.returncode != 0:
-            return f"no vcan0 and cannot create it: {made.stderr.strip()}"
-    return None
-
-
 @pytest.mark.timeout(60)
 def test_cross_process_socketcan_vcan0():
-    reason = _vcan_reason()
+    reason = netns.vcan_unavailable_reason()
     if reason:
         pytest.skip(reason)
     common = ["--can-interface", "socketcan", "--can-channel", "vcan0"]

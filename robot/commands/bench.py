@@ -3,8 +3,6 @@
 Each experiment is a module ``robot/commands/bench_<name>.py`` with ``register(subparsers)``."""
 from __future__ import annotations
 
-import importlib
-
 BENCH_MODULES = ("bench_modules", "bench_table2")
 
 
@@ -12,12 +10,7 @@ def register(sub) -> None:
     parser = sub.add_parser("bench", help="run an experiment and write its figures",
                             description="Experiments: learned behaviours, intention inference (Table 2).")
     bench_sub = parser.add_subparsers(dest="bench", metavar="EXPERIMENT")
-    for name in BENCH_MODULES:
-        try:
-            module = importlib.import_module(f"robot.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"robot.commands.{name}":
-                continue
-            raise
-        module.register(bench_sub)
+    from robot.cli import register_modules
+
+    register_modules(bench_sub, BENCH_MODULES)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
