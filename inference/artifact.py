@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from inference.modules import (DEFAULT_SPEC_PATH, ActionSet, ModuleSpec, load_action_set, load_module_specs,
-                               policy_state, servo_azimuth, value_state)
+                               policy_state, servo_target, value_state)
 from inference.view import SelfView
 from robot.kinematics import Twist
 
@@ -159,13 +159,18 @@ class LearnedModules:
 
     def twist_in(self, spec: ModuleSpec, action: int, view: SelfView) -> Twist:
         """The robot-frame twist of ``action`` in ``view`` (a servoed action turns toward the
-        module's first object, see :class:`inference.modules.ActionSet`)."""
-        if not self.actions.gain(action):
+        module's first object and orbits it, see :class:`inference.modules.ActionSet`)."""
+        if not self.actions.servoed(action):
             return self._twists[action]
-        return Twist(*self.actions.twist_for(action, servo_azimuth(spec, view)))
+        return Twist(*self.actions.twist_for(action, *servo_target(spec, view)))
 
     def search_action(self, spec: ModuleSpec, view: SelfView) -> int:
-        side = view.get(spec.objects[0]).side
+        """For a policy state never met in learning: approach the module's first object when it
+        is in view, else turn toward the side it was last seen on."""
+        first = view.get(spec.objects[0])
+        if first.in_view and "approach" in self.actions.names:
+            return self.actions.names.index("approach")
+        side = first.side
         want = "turn_right" if side < 0 else "turn_left"
         return self.actions.names.index(want) if want in self.actions.names else 0
 

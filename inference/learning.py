@@ -4,16 +4,26 @@ experience in the simulated world (the approach of the paper's group: count, the
 Per module, in a World of its own (``sim_backend.learning_env``: one robot, physics at 1/60 s,
 the geometric camera), with the experience budget ``E`` decisions:
 
-1. **Exploration** (40 % of E): rollouts of 30 decisions of uniformly random actions, each held
-   for 1-6 decisions, from random restarts (for shoot/pass partly lined up behind the ball or
-   close to it, see :func:`sim_backend.learning_env.random_layout`), so every reachable policy
-   state is visited ("many experiences enough to cover all exploration space", section 4).
-2. **Planning**: count transitions N(s, a, s') and rewards over the *policy* states, then value
-   iteration with the module's discount gives Q and the greedy policy.
-3. **On-policy refinement** (rounds of the rest, epsilon 0.3, 0.15, 0.1, 0.05): epsilon-greedy
-   rollouts of the current policy from random restarts, added to the model, re-planned after
-   each round. All these rounds also count transitions between **value states**
-   (Table 1's variables), into success and failure: the on-policy model P(s'|s) over value states.
+The actions are servoed primitives (``modules.toml`` [actions]: approach, push, orbit, turn) and
+each is an **option**: held until the policy state changes, the task ends or
+:data:`OPTION_LIMIT` decisions pass. The counted model is then semi-Markov (a transition held k
+decisions is discounted by gamma**k): with coarse states and 0.2 s decisions, a one-decision model
+mostly sees self-loops, every action's Q looks alike and the greedy policy loops between aliased
+states; an option's outcome is the state it leads to, which is what tells the actions apart.
+Random actions are drawn from those allowed in the state (``when``: the servoed ones while the
+module's first object is in view, turning while it is lost).
+
+1. **Exploration** (40 % of E): rollouts of 30 decisions of random options from random restarts
+   (for shoot/pass partly lined up behind the ball or close to it, see
+   :func:`sim_backend.learning_env.random_layout`), so every reachable policy state is visited
+   ("many experiences enough to cover all exploration space", section 4).
+2. **Planning**: count option transitions N(s, a, s', k) and rewards over the *policy* states,
+   then value iteration with the module's discount gives Q and the greedy policy.
+3. **On-policy refinement** (rounds of the rest, epsilon 0.3, 0.15, 0.1, 0.05, chosen per option):
+   epsilon-greedy rollouts of the current policy from random restarts, added to the model,
+   re-planned after each round. All these rounds also count transitions between **value
+   states** (Table 1's variables) per decision, into success and failure: the on-policy model
+   P(s'|s) over value states.
 4. **V over value states** = policy evaluation of the learned policy on that aggregated on-policy
    model: V = p_success * r + gamma * P V (solved exactly). This is the V that inference looks up:
    it depends only on what an outside observer can estimate, and it is highest where success is
@@ -40,7 +50,7 @@ log = logging.getLogger(__name__)
 
 EXPLORE_FRACTION = 0.4
 EXPLORE_ROLLOUT = 30  # decisions per random rollout
-EXPLORE_HOLD = 6  # a random action is held 1..EXPLORE_HOLD decisions
+OPTION_LIMIT = 15  # decisions an action is held at most while the policy state does not change
 REFINE_EPSILONS = (0.3, 0.15, 0.1, 0.05)
 VALUE_EPSILON = 0.3  # rounds at or below this epsilon count the value-state model (all: more successes seen)
 VI_TOLERANCE = 1e-6
@@ -76,15 +86,18 @@ class ModuleResult:
 
 
 class TransitionModel:
-    """Counted experience over policy states: (s, a, r, s', terminal) tuples, planned over by
-    value iteration."""
+    """Counted experience over policy states: (s, a, r, s', terminal, k) tuples, planned over by
+    value iteration. ``k`` is how many decisions the action was held (an option that runs until
+    the policy state changes, see :func:`learn_module`): the transition is discounted by
+    ``discount ** k`` (a semi-Markov model), and ``r`` is the reward already discounted to the
+    option's start."""
 
     def __init__(self, n_states: int, n_actions: int):
         self.n_states, self.n_actions = n_states, n_actions
-        self._rows: list[tuple[int, int, float, int, bool]] = []
+        self._rows: list[tuple[int, int, float, int, bool, int]] = []
 
-    def add(self, s: int, a: int, r: float, s2: int, terminal: bool) -> None:
-        self._rows.append((s, a, r, s2, terminal))
+    def add(self, s: int, a: int, r: float, s2: int, terminal: bool, k: int = 1) -> None:
+        self._rows.append((s, a, r, s2, terminal, k))
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -93,21 +106,22 @@ class TransitionModel:
         """Value iteration on the counted model. Returns (Q (P, A) with NaN for untried pairs,
         greedy policy (P,) with -1 for states never acted in, visits (P,))."""
         P, A = self.n_states, self.n_actions
-        rows = np.array(self._rows, dtype=np.float64).reshape(-1, 5)
+        rows = np.array(self._rows, dtype=np.float64).reshape(-1, 6)
         s, a, r, s2, term = rows[:, 0].astype(np.int64), rows[:, 1].astype(np.int64), rows[:, 2], rows[:, 3].astype(np.int64), rows[:, 4] > 0
+        k = rows[:, 5]
         sa = s * A + a
         n_sa = np.bincount(sa, minlength=P * A).astype(np.float64)
         tried = n_sa > 0
         r_sa = np.zeros(P * A)
         r_sa[tried] = np.bincount(sa, weights=r, minlength=P * A)[tried] / n_sa[tried]
         cont = ~term
-        keys, counts = np.unique(sa[cont] * P + s2[cont], return_counts=True)
+        keys, inverse = np.unique(sa[cont] * P + s2[cont], return_inverse=True)
         k_sa, k_s2 = keys // P, keys % P
-        w = counts / n_sa[k_sa]
+        w = np.bincount(inverse.ravel(), weights=discount ** k[cont], minlength=keys.size) / n_sa[k_sa]
         v = np.zeros(P)
         q = np.full(P * A, -np.inf)
         for _ in range(VI_MAX_ITERATIONS):
-            q[tried] = (r_sa + discount * np.bincount(k_sa, weights=w * v[k_s2], minlength=P * A))[tried]
+            q[tried] = (r_sa + np.bincount(k_sa, weights=w * v[k_s2], minlength=P * A))[tried]
             qm = q.reshape(P, A)
             v_new = np.where(np.isfinite(qm).any(axis=1), qm.max(axis=1), 0.0)
             if np.max(np.abs(v_new - v)) < VI_TOLERANCE:
@@ -167,50 +181,67 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
             progress(env.decisions - reported)
             reported = env.decisions
 
+    def random_action(view):
+        allowed = actions.allowed(view.get(spec.objects[0]).in_view)
+        return int(allowed[int(rng.integers(len(allowed)))])
+
+    def option(env, s, vs, a, limit, count_values):
+        """Hold action ``a`` until the policy state changes, the task ends or ``limit``
+        decisions pass; count value-state transitions per decision on the way. Returns (s', vs',
+        discounted reward, outcome, decisions held)."""
+        k, reward, outcome = 0, 0.0, None
+        s2, vs2, view = s, vs, env.view
+        while k < limit:
+            view, r, outcome = env.step(a)
+            k += 1
+            s2, vs2 = policy_state(spec, view), value_state(spec, view)
+            if count_values:
+                counts[vs, S if outcome == "success" else S + 1 if outcome == "failure" else vs2] += 1
+            vs = vs2
+            reward += r * spec.discount ** (k - 1)
+            report(env)
+            if outcome is not None or s2 != s:
+                break
+        return s2, vs2, reward, outcome, k, view
+
     with env_factory(spec, actions, rng) as env:
         budget = int(total * EXPLORE_FRACTION)
         while env.decisions < budget:
             episodes += 1
             view = env.reset()
-            s = policy_state(spec, view)
-            hold = 0
-            for _ in range(EXPLORE_ROLLOUT):
-                if hold <= 0:  # a random action held 1-4 decisions: random walks that go somewhere
-                    a, hold = int(rng.integers(A)), int(rng.integers(1, EXPLORE_HOLD + 1))
-                hold -= 1
-                view, r, outcome = env.step(a)
-                s2 = policy_state(spec, view)
-                model.add(s, a, r, s2, outcome is not None)
-                s = s2
-                report(env)
-                if outcome is not None or env.decisions >= budget:
+            s, vs = policy_state(spec, view), value_state(spec, view)
+            used = 0
+            while used < EXPLORE_ROLLOUT and env.decisions < budget:
+                a = random_action(view)  # a random action, held until the state changes
+                s2, vs, r, outcome, k, view = option(env, s, vs, a, min(OPTION_LIMIT, EXPLORE_ROLLOUT - used, budget - env.decisions), False)
+                model.add(s, a, r, s2, outcome is not None, k)
+                s, used = s2, used + k
+                if outcome is not None:
                     break
         q, policy, visits = model.solve(spec.discount)
         rounds = len(REFINE_EPSILONS)
-        for k, eps in enumerate(REFINE_EPSILONS):
-            budget = int(total * (EXPLORE_FRACTION + (1 - EXPLORE_FRACTION) * (k + 1) / rounds))
-            if k == rounds - 1:
+        for k_round, eps in enumerate(REFINE_EPSILONS):
+            budget = int(total * (EXPLORE_FRACTION + (1 - EXPLORE_FRACTION) * (k_round + 1) / rounds))
+            if k_round == rounds - 1:
                 budget = total
             while env.decisions < budget:
                 episodes += 1
                 onpolicy[1] += 1
                 view = env.reset()
                 s, vs = policy_state(spec, view), value_state(spec, view)
-                for _ in range(spec.max_steps):
+                used = 0
+                while used < spec.max_steps and env.decisions < budget:
                     if rng.random() < eps or policy[s] < 0:
-                        a = int(rng.integers(A))
+                        a = random_action(view)
                     else:
                         a = int(policy[s])
-                    view, r, outcome = env.step(a)
-                    s2, vs2 = policy_state(spec, view), value_state(spec, view)
-                    model.add(s, a, r, s2, outcome is not None)
+                    s2, vs, r, outcome, k, view = option(env, s, vs, a, min(OPTION_LIMIT, spec.max_steps - used, budget - env.decisions),
+                                                   eps <= VALUE_EPSILON)
+                    model.add(s, a, r, s2, outcome is not None, k)
                     if outcome == "success":
                         onpolicy[0] += 1
-                    if eps <= VALUE_EPSILON:
-                        counts[vs, S if outcome == "success" else S + 1 if outcome == "failure" else vs2] += 1
-                    s, vs = s2, vs2
-                    report(env)
-                    if outcome is not None or env.decisions >= budget:
+                    s, used = s2, used + k
+                    if outcome is not None:
                         break
             q, policy, visits = model.solve(spec.discount)
         decisions = env.decisions

@@ -127,17 +127,23 @@ class ModuleSpec:
 @dataclass(frozen=True)
 class ActionSet:
     """The omni base's discrete actions: robot-frame twists (vx m/s, vy m/s, wz rad/s), each held
-    for ``decision_period_s``.
+    for ``decision_period_s``. They are servoed behaviour primitives, so that the robot's own
+    camera closes the loop inside an action and the policy state stays nearly Markov.
 
     ``servo`` (rad/s per rad, one per action, 0 = a plain twist): the action adds
     ``servo * azimuth`` to wz, where azimuth is the bearing (rad, + left) of the module's first
-    object at the moment of the decision, so that e.g. "orbit" keeps the ball centred while it
-    circles and "approach" drives at the object. Out of view, the plain twist."""
+    object at the moment of the decision, so that e.g. "approach" drives at the object and keeps
+    it centred. ``orbit`` (one flag per action, 0/1): the action circles the module's first object
+    at the distance it is at: wz += -vy / r, r (m, object centre from the robot centre) from the
+    object's image row through the camera model (:func:`object_range`). Out of view: the plain
+    twist."""
 
     names: tuple[str, ...]
     twists: tuple[tuple[float, float, float], ...]
     decision_period_s: float
     servo: tuple[float, ...] = ()
+    orbit: tuple[float, ...] = ()
+    when: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)
@@ -145,13 +151,31 @@ class ActionSet:
     def gain(self, action: int) -> float:
         return self.servo[action] if self.servo else 0.0
 
-    def twist_for(self, action: int, azimuth: float | None) -> tuple[float, float, float]:
+    def orbits(self, action: int) -> bool:
+        return bool(self.orbit[action]) if self.orbit else False
+
+    def allowed(self, seen: bool) -> tuple[int, ...]:
+        """The actions that may be chosen while the module's first object is in view (``seen``)
+        or not (``when``: "seen", "lost", "any"; no ``when``: every action)."""
+        if not self.when:
+            return tuple(range(len(self.names)))
+        want = "seen" if seen else "lost"
+        return tuple(i for i, w in enumerate(self.when) if w in (want, "any"))
+
+    def servoed(self, action: int) -> bool:
+        """Whether the action's twist depends on the view (servo or orbit)."""
+        return bool(self.gain(action)) or self.orbits(action)
+
+    def twist_for(self, action: int, azimuth: float | None, row: float | None = None) -> tuple[float, float, float]:
         """The robot-frame (vx, vy, wz) of ``action`` given the module's first object's bearing
-        ``azimuth`` (rad, None when out of view)."""
+        ``azimuth`` (rad, None when out of view) and lowest image row ``row`` (px)."""
         vx, vy, wz = self.twists[action]
+        seen = azimuth is not None and math.isfinite(azimuth)
         k = self.gain(action)
-        if k and azimuth is not None and math.isfinite(azimuth):
+        if k and seen:
             wz += k * azimuth
+        if self.orbits(action) and seen:
+            wz -= vy / object_range(row)
         return vx, vy, wz
 
     def to_dict(self) -> dict:
@@ -159,7 +183,37 @@ class ActionSet:
              "decision_period_s": self.decision_period_s}
         if self.servo:
             d["servo"] = list(self.servo)
+        if self.orbit:
+            d["orbit"] = list(self.orbit)
+        if self.when:
+            d["when"] = list(self.when)
         return d
+
+
+#: Ball radius (m) added to the floor distance of its lowest row, and the centre distance (m) of a
+#: ball touching the robot: used when the ball's lowest row is cut off by the image bottom (it is
+#: nearer than the lowest visible floor row, 0.37 m with the default mount).
+OBJECT_RADIUS = 0.11
+TOUCH_RANGE = 0.33
+MAX_RANGE = 3.0
+
+
+def object_range(row: float | None, mount=None, intr=None) -> float:
+    """Distance (m) from the robot centre to the centre of a ball whose lowest image row is
+    ``row`` (px), through the camera model's floor geometry (inverse of
+    :func:`robot.camera_model.floor_row`), clamped to [TOUCH_RANGE, MAX_RANGE]. A row at the
+    image's bottom edge (or None) means touching."""
+    from robot.camera_model import CameraMount, Intrinsics
+
+    mount = mount or CameraMount()
+    intr = intr or Intrinsics()
+    if row is None or not math.isfinite(row) or row >= intr.height - 2:
+        return TOUCH_RANGE
+    below = math.atan2(row - intr.cy, intr.fy) + mount.pitch
+    if below <= 1e-3:
+        return MAX_RANGE
+    d = mount.forward + mount.height / math.tan(below) + OBJECT_RADIUS
+    return min(MAX_RANGE, max(TOUCH_RANGE, d))
 
 
 def _radix_size(variables) -> int:
@@ -372,7 +426,20 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
         raise ModuleSpecError(f"{path}: actions.servo: expected numbers") from None
     if servo_t and (len(servo_t) != len(names) or not all(math.isfinite(k) for k in servo_t)):
         raise ModuleSpecError(f"{path}: actions.servo: expected one finite gain per action")
-    return ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t)
+    orbit = a.get("orbit", [])
+    try:
+        orbit_t = tuple(float(k) for k in orbit)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.orbit: expected 0/1 flags") from None
+    if orbit_t and (len(orbit_t) != len(names) or not all(k in (0.0, 1.0) for k in orbit_t)):
+        raise ModuleSpecError(f"{path}: actions.orbit: expected one 0/1 flag per action")
+    when = a.get("when", [])
+    if not isinstance(when, list) or (when and (len(when) != len(names) or not all(w in ("seen", "lost", "any") for w in when))):
+        raise ModuleSpecError(f"{path}: actions.when: expected one of \"seen\", \"lost\", \"any\" per action")
+    act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when))
+    if when and not (act.allowed(True) and act.allowed(False)):
+        raise ModuleSpecError(f"{path}: actions.when: some action must be allowed both in view and out of view")
+    return act
 
 
 def servo_azimuth(spec: ModuleSpec, view: SelfView) -> float | None:
@@ -380,6 +447,15 @@ def servo_azimuth(spec: ModuleSpec, view: SelfView) -> float | None:
     what a servoed action turns toward."""
     o = view.get(spec.objects[0])
     return float(o.azimuth) if o.in_view and o.azimuth is not None else None
+
+
+def servo_target(spec: ModuleSpec, view: SelfView) -> tuple[float | None, float | None]:
+    """(bearing rad + left, lowest image row px) of the module's first object in ``view``, both
+    None when out of view: what a servoed action turns toward and orbits."""
+    o = view.get(spec.objects[0])
+    if not o.in_view or o.azimuth is None:
+        return None, None
+    return float(o.azimuth), float(o.y) if o.y is not None else None
 
 
 def spec_by_name(specs, name: str) -> ModuleSpec:

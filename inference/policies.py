@@ -53,10 +53,15 @@ class LearnedController:
         return a, self._twist
 
     def command(self, view: SelfView) -> Twist:
+        """The twist for ``view``: a new decision when one is due, else the held action. A
+        servoed action (approach, push, orbit, back) re-aims at every view, as in learning: the
+        camera closes the loop inside the action."""
         due = (self._stamp is None or view.stamp < self._stamp
                or view.stamp - self._stamp >= self.period - 1e-9)
         if due:
             self.decide(view)
+        elif self.last_action is not None and self.modules.actions.servoed(self.last_action):
+            self._twist = self.modules.twist_in(self.spec, self.last_action, view).scaled(self.speed_scale)
         return self._twist
 
 

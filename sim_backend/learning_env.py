@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from inference.modules import ActionSet, ModuleSpec, servo_azimuth
+from inference.modules import ActionSet, ModuleSpec, servo_target
 from inference.view import SelfView, view_from_detections
 from robot.camera_model import CameraMount, Intrinsics
 from robot.field import BALL, BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, Pose2D, WorldLayout
@@ -38,6 +38,7 @@ AT_GOAL_DISTANCE = 0.8
 AT_GOAL_BEARING = 0.6
 LEARN_TIME_STEP = 1.0 / 60.0  # s: physics step while learning
 CHECK_PERIOD = 1.0 / 30.0  # s: how often a decision checks the task's outcome
+AIM_PERIOD = 1.0 / 15.0  # s: how often a servoed action re-aims inside a decision (each look costs a camera measure)
 TEAMMATE_GAP = 0.08  # ball surface to teammate rim
 
 
@@ -179,6 +180,7 @@ class LearningEnv:
         self.world = World(field, robots=(robot,), time_step=time_step)
         self.substeps = max(1, int(round(actions.decision_period_s / time_step)))
         self.check_every = max(1, min(self.substeps, int(round(CHECK_PERIOD / time_step))))
+        self.aim_every = self.check_every * max(1, int(round(AIM_PERIOD / CHECK_PERIOD)))
         self._twists = [Twist(*t) for t in actions.twists]
         self.view: SelfView | None = None
         self.decisions = 0
@@ -215,11 +217,17 @@ class LearningEnv:
         return task_outcome(self.spec, state, self.robot)
 
     def step(self, action: int) -> tuple[SelfView, float, str | None]:
-        az = servo_azimuth(self.spec, self.view) if self.view is not None else None
-        self.world.set_robot_twist(self.robot, Twist(*self.actions.twist_for(action, az)))
+        servoed = self.actions.servoed(action)
         outcome = None
         done = 0
         while done < self.substeps and outcome is None:
+            if done == 0 or (servoed and done % self.aim_every == 0):
+                # A servoed action re-aims through the camera inside the decision (every
+                # AIM_PERIOD s; the runner re-aims at every 30 Hz frame).
+                if done:
+                    self.view = self.observe(self.view)
+                target = servo_target(self.spec, self.view) if self.view is not None else (None, None)
+                self.world.set_robot_twist(self.robot, Twist(*self.actions.twist_for(action, *target)))
             n = min(self.check_every, self.substeps - done)
             self.world.step(n)
             done += n

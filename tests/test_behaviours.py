@@ -31,15 +31,11 @@ def world():
     w.close()
 
 
-_WEAK_GOAL = pytest.mark.xfail(reason="known weakness of the shipped learned GoToBlue policy (30 % of 40 bench "
-                               "trials, GoToYellow 80 %): still below the 90 % target", strict=False)
-
-
 @pytest.mark.timeout(40)
 @pytest.mark.parametrize("task,start,ball", [
     ("GoToBall", (0.0, 0.0, math.pi / 2), (1.2, 0.6)),        # ball out of sight to the right
     ("GoToYellow", (0.0, 0.5, math.pi), (-1.0, -1.0)),  # goal behind the robot
-    pytest.param("GoToBlue", (0.5, -0.5, 0.3), (1.0, 1.0), marks=_WEAK_GOAL),
+    ("GoToBlue", (0.5, -0.5, 0.3), (1.0, 1.0)),
 ])
 def test_learned_goto_modules_reach_their_goal(world, task, start, ball):
     r = run_trial(task, "learned", MODULES, np.random.default_rng(0), world=world, layout=layout(start, ball))
@@ -61,8 +57,6 @@ def test_smooth_controllers_do_the_shoot_and_pass_tasks(world, task, start, ball
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(reason="known weakness: the shipped learned ShootYellow policy scores rarely (3 % of 40 bench "
-                          "trials); the smooth controller does this task", strict=False)
 def test_learned_shoot_scores_from_a_start_behind_the_ball(world):
     r = run_trial("ShootYellow", "learned", MODULES, np.random.default_rng(0), world=world,
                   layout=layout((1.0, 0.2, 0.1), (1.6, 0.2)))

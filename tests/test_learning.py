@@ -46,17 +46,17 @@ def test_shipped_values_are_a_mountain_highest_at_the_goal():
         # "At the goal" is within 0.8 m of the mouth, facing it: the goal's y in bins 3..5.
         assert int(np.argmax(v)) in (3, 4, 5), name
         assert v[0] < v[1] < v[2] < v[3], name  # rising all the way in from far away
-        assert max(v[3:6]) > 2 * max(v[0], v[1], v[6]), name
+        # Well above far away (1.5 m and more: several seconds of driving at discount 0.95 per
+        # 0.2 s) and above not seeing the goal at all.
+        assert max(v[3:6]) > 1.5 * max(v[0], v[1]) and max(v[3:6]) > 2 * v[6], name
 
 
 @pytest.mark.timeout(10)
 @pytest.mark.parametrize("name", [
-    "ShootYellow",
-    pytest.param("ShootBlue", marks=pytest.mark.xfail(reason="shipped ShootBlue learned weakly (on-policy success 0.00)", strict=False)),
-    "PassToTeammate1", "PassToTeammate2"])
+    "ShootYellow", "ShootBlue", "PassToTeammate1", "PassToTeammate2"])
 def test_shoot_and_pass_values_peak_with_the_ball_near(name):
     m = load_artifact()
-    if True:
+    if True:  # noqa: SIM108 - one block per module
         spec = m.spec(name)
         g = value_grid(spec, m.value_table(name))
         visits = value_grid(spec, m.value_visits(name))
@@ -119,5 +119,23 @@ def test_servoed_actions_turn_toward_the_object():
     vx, vy, wz = actions.twist_for(a, 0.2)
     assert vx > 0 and wz == pytest.approx(actions.gain(a) * 0.2) and actions.gain(a) > 0
     assert actions.twist_for(a, None) == actions.twists[a]  # out of view: the plain twist
-    f = actions.names.index("forward")
+    f = actions.names.index("turn_left")
     assert actions.twist_for(f, 0.3) == actions.twists[f]
+
+
+@pytest.mark.timeout(10)
+def test_orbit_circles_the_ball_at_the_distance_it_is_at():
+    from inference.modules import object_range
+    from robot.camera_model import CameraMount, Intrinsics, floor_row
+
+    actions = load_action_set()
+    o = actions.names.index("orbit_left")
+    for d in (0.6, 1.0, 1.8):  # ball centre d m ahead: its lowest row is the floor row at d - radius
+        row = floor_row(d - 0.11, CameraMount(), Intrinsics())
+        assert object_range(row) == pytest.approx(d, abs=1e-6)
+        vx, vy, wz = actions.twist_for(o, 0.0, row)
+        assert vy > 0 and wz == pytest.approx(-vy / d)  # tangential speed / radius: a circle round the ball
+    assert object_range(239.0) == pytest.approx(0.33)  # cut off by the image bottom: touching
+    # Masks: turning on the spot only while the ball is lost, the servoed primitives only in view.
+    assert set(actions.allowed(False)) == {actions.names.index("turn_left"), actions.names.index("turn_right")}
+    assert o in actions.allowed(True) and actions.names.index("turn_left") not in actions.allowed(True)

@@ -45,10 +45,15 @@ def test_value_state_uses_only_table1_variables():
     base = {"ball": ov(200.0, 0.05), "yellow_goal": ov(80.0, 0.1)}
     s = value_state(spec, SelfView(base))
     # Shifting both objects' azimuths by the same angle (the robot turned a little) keeps y and
-    # theta, so the value state; the policy state (which knows the ball's bearing) may change.
+    # theta, so the value state.
     shifted = {"ball": ov(200.0, 0.25), "yellow_goal": ov(80.0, 0.3)}
     assert value_state(spec, SelfView(shifted)) == s
-    assert policy_state(spec, SelfView(shifted)) != policy_state(spec, SelfView(base))
+    # The side the goal was lost on is policy-only: the value state cannot tell the two apart
+    # (an outside observer cannot know it), the policy state can (it says which way to orbit).
+    lost_left = SelfView({"ball": ov(200.0, 0.0), "yellow_goal": ObjectView(side=1)})
+    lost_right = SelfView({"ball": ov(200.0, 0.0), "yellow_goal": ObjectView(side=-1)})
+    assert value_state(spec, lost_left) == value_state(spec, lost_right)
+    assert policy_state(spec, lost_left) != policy_state(spec, lost_right)
 
 
 def test_out_of_sight_states_fig13():
