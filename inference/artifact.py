@@ -165,14 +165,9 @@ class LearnedModules:
         return Twist(*self.actions.twist_for(action, *servo_target(spec, view)))
 
     def search_action(self, spec: ModuleSpec, view: SelfView) -> int:
-        """For a policy state never met in learning: approach the module's first object when it
-        is in view, else turn toward the side it was last seen on."""
-        first = view.get(spec.objects[0])
-        if first.in_view and "approach" in self.actions.names:
-            return self.actions.names.index("approach")
-        side = first.side
-        want = "turn_right" if side < 0 else "turn_left"
-        return self.actions.names.index(want) if want in self.actions.names else 0
+        """For a policy state never met in learning: an allowed action (the first one: approach
+        while the module's first object is in view, search while it is lost)."""
+        return self.actions.allowed(view.get(spec.objects[0]).in_view)[0]
 
     def twist(self, action: int) -> Twist:
         return self._twists[action]

@@ -4,14 +4,15 @@ experience in the simulated world (the approach of the paper's group: count, the
 Per module, in a World of its own (``sim_backend.learning_env``: one robot, physics at 1/60 s,
 the geometric camera), with the experience budget ``E`` decisions:
 
-The actions are servoed primitives (``modules.toml`` [actions]: approach, push, orbit, turn) and
-each is an **option**: held until the policy state changes, the task ends or
+The actions are servoed primitives (``modules.toml`` [actions]: approach, push, orbit, search)
+and each is an **option**: held at least ``min_hold`` decisions, then until the policy state
+changes, the task ends or
 :data:`OPTION_LIMIT` decisions pass. The counted model is then semi-Markov (a transition held k
 decisions is discounted by gamma**k): with coarse states and 0.2 s decisions, a one-decision model
 mostly sees self-loops, every action's Q looks alike and the greedy policy loops between aliased
 states; an option's outcome is the state it leads to, which is what tells the actions apart.
 Random actions are drawn from those allowed in the state (``when``: the servoed ones while the
-module's first object is in view, turning while it is lost).
+module's first object is in view, search while it is lost).
 
 1. **Exploration** (40 % of E): rollouts of 30 decisions of random options from random restarts
    (for shoot/pass partly lined up behind the ball or close to it, see
@@ -200,7 +201,7 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
             vs = vs2
             reward += r * spec.discount ** (k - 1)
             report(env)
-            if outcome is not None or s2 != s:
+            if outcome is not None or (s2 != s and k >= actions.min_hold):
                 break
         return s2, vs2, reward, outcome, k, view
 

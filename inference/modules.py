@@ -144,6 +144,8 @@ class ActionSet:
     servo: tuple[float, ...] = ()
     orbit: tuple[float, ...] = ()
     when: tuple[str, ...] = ()
+    search: tuple[float, ...] = ()
+    min_hold: int = 1
 
     def __len__(self) -> int:
         return len(self.names)
@@ -162,14 +164,21 @@ class ActionSet:
         want = "seen" if seen else "lost"
         return tuple(i for i, w in enumerate(self.when) if w in (want, "any"))
 
-    def servoed(self, action: int) -> bool:
-        """Whether the action's twist depends on the view (servo or orbit)."""
-        return bool(self.gain(action)) or self.orbits(action)
+    def searches(self, action: int) -> bool:
+        return bool(self.search[action]) if self.search else False
 
-    def twist_for(self, action: int, azimuth: float | None, row: float | None = None) -> tuple[float, float, float]:
+    def servoed(self, action: int) -> bool:
+        """Whether the action's twist depends on the view (servo, orbit or search)."""
+        return bool(self.gain(action)) or self.orbits(action) or self.searches(action)
+
+    def twist_for(self, action: int, azimuth: float | None, row: float | None = None,
+                  side: int = 0) -> tuple[float, float, float]:
         """The robot-frame (vx, vy, wz) of ``action`` given the module's first object's bearing
-        ``azimuth`` (rad, None when out of view) and lowest image row ``row`` (px)."""
+        ``azimuth`` (rad, None when out of view), lowest image row ``row`` (px) and, when out of
+        view, the side it was lost on (``side``: +1 left, -1 right, 0 never seen: left)."""
         vx, vy, wz = self.twists[action]
+        if self.searches(action):
+            wz = -abs(wz) if side < 0 else abs(wz)
         seen = azimuth is not None and math.isfinite(azimuth)
         k = self.gain(action)
         if k and seen:
@@ -187,6 +196,10 @@ class ActionSet:
             d["orbit"] = list(self.orbit)
         if self.when:
             d["when"] = list(self.when)
+        if self.search:
+            d["search"] = list(self.search)
+        if self.min_hold != 1:
+            d["min_hold"] = self.min_hold
         return d
 
 
@@ -436,7 +449,17 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
     when = a.get("when", [])
     if not isinstance(when, list) or (when and (len(when) != len(names) or not all(w in ("seen", "lost", "any") for w in when))):
         raise ModuleSpecError(f"{path}: actions.when: expected one of \"seen\", \"lost\", \"any\" per action")
-    act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when))
+    search = a.get("search", [])
+    try:
+        search_t = tuple(float(k) for k in search)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.search: expected 0/1 flags") from None
+    if search_t and (len(search_t) != len(names) or not all(k in (0.0, 1.0) for k in search_t)):
+        raise ModuleSpecError(f"{path}: actions.search: expected one 0/1 flag per action")
+    min_hold = a.get("min_hold", 1)
+    if isinstance(min_hold, bool) or not isinstance(min_hold, int) or not 1 <= min_hold <= 50:
+        raise ModuleSpecError(f"{path}: actions.min_hold: expected decisions in 1..50, got {min_hold!r}")
+    act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when), search_t, min_hold)
     if when and not (act.allowed(True) and act.allowed(False)):
         raise ModuleSpecError(f"{path}: actions.when: some action must be allowed both in view and out of view")
     return act
@@ -449,13 +472,14 @@ def servo_azimuth(spec: ModuleSpec, view: SelfView) -> float | None:
     return float(o.azimuth) if o.in_view and o.azimuth is not None else None
 
 
-def servo_target(spec: ModuleSpec, view: SelfView) -> tuple[float | None, float | None]:
-    """(bearing rad + left, lowest image row px) of the module's first object in ``view``, both
-    None when out of view: what a servoed action turns toward and orbits."""
+def servo_target(spec: ModuleSpec, view: SelfView) -> tuple[float | None, float | None, int]:
+    """(bearing rad + left, lowest image row px, lost side) of the module's first object in
+    ``view``: what a servoed action turns toward, orbits, or searches for. Bearing and row are
+    None when out of view; the side (+1 left, -1 right, 0 unknown) is 0 when in view."""
     o = view.get(spec.objects[0])
     if not o.in_view or o.azimuth is None:
-        return None, None
-    return float(o.azimuth), float(o.y) if o.y is not None else None
+        return None, None, int(o.side)
+    return float(o.azimuth), float(o.y) if o.y is not None else None, 0
 
 
 def spec_by_name(specs, name: str) -> ModuleSpec:

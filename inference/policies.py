@@ -40,6 +40,8 @@ class LearnedController:
         self.last_value_state: int | None = None
         self.last_value: float | None = None
         self.decisions = 0
+        self._hold = 1
+        self._previous_action: int | None = None
 
     def decide(self, view: SelfView) -> tuple[int, Twist]:
         """Take a decision now, regardless of the hold."""
@@ -57,9 +59,15 @@ class LearnedController:
         servoed action (approach, push, orbit, back) re-aims at every view, as in learning: the
         camera closes the loop inside the action."""
         due = (self._stamp is None or view.stamp < self._stamp
-               or view.stamp - self._stamp >= self.period - 1e-9)
+               or view.stamp - self._stamp >= self._hold * self.period - 1e-9)
         if due:
             self.decide(view)
+            # As in learning: a new action is held min_hold decisions; after that one decision
+            # at a time (the same action while the policy state stays, the greedy policy being
+            # deterministic).
+            fresh = self.last_action != self._previous_action
+            self._hold = self.modules.actions.min_hold if fresh else 1
+            self._previous_action = self.last_action
         elif self.last_action is not None and self.modules.actions.servoed(self.last_action):
             self._twist = self.modules.twist_in(self.spec, self.last_action, view).scaled(self.speed_scale)
         return self._twist

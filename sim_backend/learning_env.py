@@ -226,7 +226,7 @@ class LearningEnv:
                 # AIM_PERIOD s; the runner re-aims at every 30 Hz frame).
                 if done:
                     self.view = self.observe(self.view)
-                target = servo_target(self.spec, self.view) if self.view is not None else (None, None)
+                target = servo_target(self.spec, self.view) if self.view is not None else (None, None, 0)
                 self.world.set_robot_twist(self.robot, Twist(*self.actions.twist_for(action, *target)))
             n = min(self.check_every, self.substeps - done)
             self.world.step(n)

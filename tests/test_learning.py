@@ -119,8 +119,10 @@ def test_servoed_actions_turn_toward_the_object():
     vx, vy, wz = actions.twist_for(a, 0.2)
     assert vx > 0 and wz == pytest.approx(actions.gain(a) * 0.2) and actions.gain(a) > 0
     assert actions.twist_for(a, None) == actions.twists[a]  # out of view: the plain twist
-    f = actions.names.index("turn_left")
-    assert actions.twist_for(f, 0.3) == actions.twists[f]
+    f = actions.names.index("search")
+    assert actions.twist_for(f, None, None, side=1)[2] > 0  # toward the side the object was lost on
+    assert actions.twist_for(f, None, None, side=-1)[2] < 0
+    assert actions.twist_for(f, None, None, side=0) == actions.twists[f]
 
 
 @pytest.mark.timeout(10)
@@ -136,6 +138,6 @@ def test_orbit_circles_the_ball_at_the_distance_it_is_at():
         vx, vy, wz = actions.twist_for(o, 0.0, row)
         assert vy > 0 and wz == pytest.approx(-vy / d)  # tangential speed / radius: a circle round the ball
     assert object_range(239.0) == pytest.approx(0.33)  # cut off by the image bottom: touching
-    # Masks: turning on the spot only while the ball is lost, the servoed primitives only in view.
-    assert set(actions.allowed(False)) == {actions.names.index("turn_left"), actions.names.index("turn_right")}
-    assert o in actions.allowed(True) and actions.names.index("turn_left") not in actions.allowed(True)
+    # Masks: searching only while the ball is lost, the servoed primitives only in view.
+    assert actions.allowed(False) == (actions.names.index("search"),)
+    assert o in actions.allowed(True) and actions.names.index("search") not in actions.allowed(True)
