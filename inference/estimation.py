@@ -157,13 +157,23 @@ class PerformerViewEstimator:
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
                  field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
                  heading_mode: str = "ball_or_motion", deadband_px: float = 6.0, deadband_rad: float = 0.06,
-                 ranging: str = "size"):
+                 ranging: str = "size", near_ball_m: float = 0.45, view_margin_rad: float = 0.3):
         if ranging not in ("size", "local"):
             raise ValueError(f"ranging must be 'size' or 'local', got {ranging!r}")
         self.ranging = ranging
         if heading_mode not in ("ball_or_motion", "motion"):
             raise ValueError(f"heading_mode must be 'ball_or_motion' or 'motion', got {heading_mode!r}")
         self.heading_mode = heading_mode
+        #: A ball nearer than this (m, centre to centre) is at the performer's feet: see
+        #: :meth:`_ball_at_feet`.
+        self.near_ball_m = near_ball_m
+        #: Hysteresis on "in the performer's view" (rad): an object that was in view leaves it
+        #: only beyond half the field of view plus this margin (and is then held at the border).
+        #: The estimated azimuth is rough (the heading is a guess, a far object's rough range
+        #: throws its direction off by tenths of a radian), and a false "out of view" is the
+        #: largest single fall a module's V can show (a shot's V drops from ~0.5 to ~0.1).
+        self.view_margin_rad = view_margin_rad
+        self._in_view: set[str] = set()
         self.deadband_px, self.deadband_rad = deadband_px, deadband_rad
         #: Objects the observer itself saw in the last estimated frame: for the others the
         #: estimate says nothing (not "out of the performer's view": unknown).
@@ -194,6 +204,7 @@ class PerformerViewEstimator:
         self._prev_offsets = {}
         self._prev_stamp = None
         self._prev_side = {}
+        self._in_view = set()
         self._held = {}
         self.last_observed = frozenset()
 
@@ -220,15 +231,20 @@ class PerformerViewEstimator:
         for name in list(self._held):
             if name not in offsets:
                 del self._held[name]
+        at_feet = self._ball_at_feet(offsets)
         for name, (lat, dep) in offsets.items():
             # The performer sees the object's near side: centre distance less the object's radius.
             dist = math.hypot(lat, dep) - self.object_radius[name]
-            az = wrap(direction(lat, dep) - heading)
-            if abs(az) > half:
+            az = 0.0 if (name == BALL and at_feet) else wrap(direction(lat, dep) - heading)
+            limit = half + (self.view_margin_rad if name in self._in_view else 0.0)
+            if abs(az) > limit:
                 side = 1 if az > 0 else -1
                 self._prev_side[name] = side
+                self._in_view.discard(name)
                 objects[name] = ObjectView(side=side)
                 continue
+            self._in_view.add(name)
+            az = max(-half, min(half, az))
             y = floor_row(max(dist, 1e-3), self.mount, self.intr)
             vis = Visibility.FULL
             if not math.isfinite(y) or y > self.intr.height - 1:
@@ -236,12 +252,25 @@ class PerformerViewEstimator:
             self._prev_side[name] = 1 if az > 0 else -1
             y, az = self._deadband(name, float(y), az)
             objects[name] = ObjectView(y=y, azimuth=az, visibility=vis, side=0)
+        self._in_view &= set(offsets)
         for name, side in self._prev_side.items():
             # An object the observer no longer sees: the performer's view of it is unknown; keep
             # the side it was last on (out of view for the modules).
             objects.setdefault(name, ObjectView(side=side))
         self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
         return self.last_view
+
+    def _ball_at_feet(self, offsets: dict[str, tuple[float, float]]) -> bool:
+        """Whether the ball is at the performer's feet (estimated centre distance below
+        ``near_ball_m``). Then the direction performer -> ball is the difference of two rough
+        points a few cm apart (often the ball half hidden behind the performer) and says nothing
+        about where the performer faces: the heading follows its motion relative to the
+        landmarks instead (a robot pushing a ball drives where it faces), and the ball counts as
+        in view straight ahead (azimuth 0): in this world a ball at a robot's feet is the ball it
+        pushes, kept centred in front of it, as the modules' own push and approach actions do."""
+        if BALL not in offsets:
+            return False
+        return math.hypot(*offsets[BALL]) < self.near_ball_m
 
     def _deadband(self, name: str, y: float, az: float) -> tuple[float, float]:
         """Backlash on the estimated row (px) and azimuth (rad): a change smaller than the
@@ -280,14 +309,15 @@ class PerformerViewEstimator:
         vz = sum(m[1] for m in moves) / len(moves)
         a = min(1.0, dt / self.heading_tau_s)
         self._vel = (self._vel[0] + a * (vx - self._vel[0]), self._vel[1] + a * (vz - self._vel[1]))
-        if math.hypot(*self._vel) >= self.min_speed and (self.heading_mode == "motion" or BALL not in offsets):
+        ball_cue = BALL in offsets and not self._ball_at_feet(offsets)
+        if math.hypot(*self._vel) >= self.min_speed and (self.heading_mode == "motion" or not ball_cue):
             self.heading = direction(*self._vel)
 
     def _facing(self, offsets: dict[str, tuple[float, float]], dt: float | None) -> None:
         """The 'faces the ball it goes for' part of the heading rule (see the module docstring),
         smoothed over ``heading_tau_s`` so a noisy ball direction (the ball at its feet) does
         not swing the field of view."""
-        if self.heading_mode != "ball_or_motion" or BALL not in offsets:
+        if self.heading_mode != "ball_or_motion" or BALL not in offsets or self._ball_at_feet(offsets):
             return
         want = direction(*offsets[BALL])
         if self.heading is None or dt is None or not (0.0 < dt < 0.5):

@@ -26,7 +26,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import PerformerViewEstimator
-from inference.reliability import ReliabilityTracker
+from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import select_intention
 from robot.camera_model import CameraMount, Intrinsics
 from robot.field import FieldSpec, PERFORMER
@@ -77,7 +77,10 @@ class _Robot:
 
     def __init__(self, engine: "IntentionEngine"):
         self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field)
-        self.reliability = ReliabilityTracker(engine.names, engine.beta)
+        self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps)
+        self.v_now: dict[str, float | None] = {n: None for n in engine.names}
+        self.acc: dict[str, list] = {n: [0.0, 0] for n in engine.names}  # V sum, frames with evidence
+        self.next_tick: float | None = None
         self.state: dict[str, int | None] = {n: None for n in engine.names}
         self.pending: dict[str, tuple[int | None, int]] = {n: (None, 0) for n in engine.names}
         self.history: dict[str, deque] = {n: deque(maxlen=engine.rise_window + 1) for n in engine.names}
@@ -97,8 +100,17 @@ class IntentionEngine:
     def __init__(self, modules, beta: float = 0.1, mount: CameraMount | None = None,
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
                  debounce_frames: int = 3, rise_window: int = 15, forget_after_s: float = 2.0,
-                 max_robots: int = 16):
+                 max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.2,
+                 dv_band: float = 0.01, g_band: float = 0.5):
         from inference.modules import value_state
+        from inference.value_interp import ValueInterpolator
+
+        if value_mode not in ("interp", "discrete"):
+            raise ValueError(f"value_mode must be 'interp' or 'discrete', got {value_mode!r}")
+        if not (math.isfinite(evidence_period_s) and evidence_period_s >= 0.0):
+            raise ValueError(f"evidence_period_s must be finite and >= 0, got {evidence_period_s!r}")
+        if not (math.isfinite(dv_band) and dv_band >= 0.0):
+            raise ValueError(f"dv_band must be finite and >= 0, got {dv_band!r}")
 
         self._value_state = value_state
         self.modules = modules
@@ -120,15 +132,22 @@ class IntentionEngine:
             known = [x for x in t if x is not None]
             self.ranges[n] = (max(known) - min(known)) if len(known) > 1 and max(known) > min(known) else 1.0
         self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
+        self.value_mode = value_mode
+        self.evidence_period_s = float(evidence_period_s) if value_mode == "interp" else 0.0
         self.beta = beta
         self.mount = mount or CameraMount()
         self.intr = intr or Intrinsics()
         self.field = field or FieldSpec()
         self.level = level
+        self.g_band = float(g_band)
         self.debounce_frames = max(1, int(debounce_frames))
         self.rise_window = max(1, int(rise_window))
         self.forget_after_s = forget_after_s
         self.max_robots = max_robots
+        self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
+        # The "unchanged" band on dV, a fraction of each module's value range (interp mode: V is
+        # continuous, so estimation jitter would otherwise read as rises and falls).
+        self.eps = ({n: dv_band * self.ranges[n] for n in self.names} if value_mode == "interp" else EQUAL_EPS)
         self.robots: dict[int, _Robot] = {}
         self.dropped: Counter = Counter()
         self.frames = 0
@@ -184,37 +203,69 @@ class IntentionEngine:
         # A performer cut by the image border has a wrong apparent size, hence a wrong scale: no
         # new evidence this frame (V and g stay) rather than a false rise or fall.
         observed: frozenset = frozenset()
+        interp = self.value_mode == "interp"
         if perf.visibility != Visibility.PARTIAL and perf.since_seen_s < 0.5:
             view = robot.estimator.estimate(frame, perf)
             observed = robot.estimator.last_observed
             for name in self.names:
                 if not self.objects[name] <= observed:
                     continue  # the observer does not see what this module looks at: no evidence
-                s = self._value_state(self.specs[name], view)
-                cur = robot.state[name]
-                if cur is None:
-                    robot.state[name] = s
-                elif s != cur:
-                    p, k = robot.pending[name]
-                    k = k + 1 if p == s else 1
-                    if k >= self.debounce_frames:
-                        robot.state[name] = s
-                        robot.pending[name] = (None, 0)
-                    else:
-                        robot.pending[name] = (s, k)
-                else:
-                    robot.pending[name] = (None, 0)
-        values = {n: (self.tables[n][robot.state[n]] if robot.state[n] is not None else None) for n in self.names}
-        # Only modules that got evidence this frame may move their g.
-        g = robot.reliability.update({n: (v if self.objects[n] <= observed else None) for n, v in values.items()})
+                self._accept_state(robot, name, self._value_state(self.specs[name], view))
+                v = self.interpolators[name].value(view) if interp else None
+                if v is None and robot.state[name] is not None:
+                    v = self.tables[name][robot.state[name]]
+                if v is not None:
+                    robot.v_now[name] = v
+                    robot.acc[name][0] += v
+                    robot.acc[name][1] += 1
+        values = dict(robot.v_now)
+        evidence = {n: self.objects[n] <= observed for n in self.names}
+        if not interp:
+            # Section 2.4 frame by frame; only modules that got evidence this frame may move g.
+            g = robot.reliability.update({n: (values[n] if evidence[n] else None) for n in self.names})
+        else:
+            g = self._tick(robot, frame.stamp)
         rise = {}
         for n in self.names:
             h = robot.history[n]
-            if values[n] is not None:
+            if values[n] is not None and evidence[n]:
                 h.append(values[n])
             rise[n] = (h[-1] - h[0]) / self.ranges[n] if len(h) >= 2 else 0.0
-        sel = select_intention(g, self.n_variables, rise, self.names, self.level)
+        sel = select_intention(g, self.n_variables, rise, self.names, self.level, self.g_band)
         est = IntentionEstimate(perf.track_id, frame.stamp, values, g, sel.candidates, sel.intention,
                                 {n: s for n, s in robot.state.items() if s is not None}, "value")
         robot.last = est
         return est
+
+    def _accept_state(self, robot: _Robot, name: str, s: int) -> None:
+        """The debounced value state (hysteresis at bin edges, see the module docstring)."""
+        cur = robot.state[name]
+        if cur is None:
+            robot.state[name] = s
+        elif s != cur:
+            p, k = robot.pending[name]
+            k = k + 1 if p == s else 1
+            if k >= self.debounce_frames:
+                robot.state[name] = s
+                robot.pending[name] = (None, 0)
+            else:
+                robot.pending[name] = (s, k)
+        else:
+            robot.pending[name] = (None, 0)
+
+    def _tick(self, robot: _Robot, stamp: float) -> dict[str, float]:
+        """Interp mode: section 2.4's update once per evidence period, on the MEAN interpolated V
+        over the period's frames with evidence against the previous period's mean (a module
+        without evidence in the whole period: g unchanged). The period is the modules' own
+        decision period, the step their values were learned over; the mean is a low-pass on
+        estimation jitter."""
+        if robot.next_tick is None:
+            robot.next_tick = stamp + self.evidence_period_s
+        if stamp + 1e-9 < robot.next_tick:
+            return dict(robot.reliability.g)
+        means = {}
+        for n, (total, k) in robot.acc.items():
+            means[n] = total / k if k else None
+            robot.acc[n] = [0.0, 0]
+        robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
+        return robot.reliability.update(means)

@@ -51,15 +51,24 @@ class ReliabilityTracker:
     """The reliabilities of a set of modules for ONE observed robot.
 
     ``update(values)`` takes this frame's V per module (a missing name or None = not estimated)
-    and returns the new g per module. g starts at ``initial`` (0: no module is believed before the
+    and returns the new g per module. ``eps``: the "unchanged" band on dV, one number or one per
+    module name. g starts at ``initial`` (0: no module is believed before the
     performer has shown anything)."""
 
-    def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0, eps: float = EQUAL_EPS):
+    def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
+                 eps: float | Mapping[str, float] = EQUAL_EPS):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be within [0, 1], got {beta!r}")
         self.names = tuple(names)
         self.beta = float(beta)
-        self.eps = float(eps)
+        # One "unchanged" band for every module, or one per module (a dead-band scaled to each
+        # module's value range: modules learn on different reward scales).
+        if isinstance(eps, Mapping):
+            self.eps = {n: float(eps.get(n, EQUAL_EPS)) for n in self.names}
+        else:
+            self.eps = {n: float(eps) for n in self.names}
+        if any(not (math.isfinite(e) and e >= 0.0) for e in self.eps.values()):
+            raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
         self._initial = min(1.0, max(0.0, float(initial)))
         self.g: dict[str, float] = {n: self._initial for n in self.names}
         self._v: dict[str, float | None] = {n: None for n in self.names}
@@ -69,7 +78,7 @@ class ReliabilityTracker:
             v = values.get(name)
             if v is not None and not math.isfinite(v):
                 v = None
-            self.g[name] = update_reliability(self.g[name], self._v[name], v, self.beta, self.eps)
+            self.g[name] = update_reliability(self.g[name], self._v[name], v, self.beta, self.eps[name])
             if v is not None:
                 self._v[name] = v
         return dict(self.g)

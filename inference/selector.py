@@ -6,8 +6,11 @@ Candidates are the modules whose estimated V has been going up: reliability g at
 named by this order, none of which uses ground truth:
 
 1. the larger g (the paper's reliability);
-2. on a tie of g (within 1e-6; several modules sit at g = 1 together, e.g. GoToBall rises during
-   every shot or pass, Fig. 18): the module that explains MORE state variables. A shot explains
+2. on a tie of g (within ``band``, default 0 i.e. 1e-6; several modules sit at g = 1 together,
+   e.g. GoToBall rises during every shot or pass, Fig. 18, and the engine passes a band of a few
+   beta steps: g counts rises, and a shot's V, which rises only while ball AND target come
+   nearer, collects its rises later than GoToBall's): the module that explains MORE state
+   variables, then the larger g. A shot explains
    the ball getting nearer AND the target getting nearer AND the two lining up; GoToBall explains
    only the first. The more specific hypothesis that is equally well supported wins;
 3. then the larger recent normalised rise of V: (V now - V ``window`` frames ago) divided by the
@@ -37,7 +40,7 @@ class Selection:
 
 def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
                      recent_rise: Mapping[str, float] | None = None, order: Sequence[str] | None = None,
-                     level: float = 0.1) -> Selection:
+                     level: float = 0.1, band: float = 0.0) -> Selection:
     """Candidates and the inferred intention from the reliabilities ``g`` (see module docstring).
 
     ``n_variables``: state variables per module; ``recent_rise``: normalised recent V rise per
@@ -46,7 +49,13 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
     rank = {n: i for i, n in enumerate(order)}
     rise = recent_rise or {}
     cands = [n for n in g if g[n] >= level - G_TIE]
-    # Quantise g onto the tie tolerance so sorting treats near-equal g as equal.
-    key = lambda n: (-round(g[n] / G_TIE), -n_variables.get(n, 0), -rise.get(n, 0.0), rank.get(n, len(rank)))
+    if not cands:
+        return Selection((), None)
+    top = max(g[n] for n in cands)
+    # "Equally supported": g within ``band`` of the best (quantised onto the tie tolerance so
+    # sorting treats near-equal g as equal). Inside it the more specific module wins, then g.
+    tied = lambda n: g[n] >= top - band - G_TIE
+    key = lambda n: (not tied(n), -n_variables.get(n, 0) if tied(n) else 0, -round(g[n] / G_TIE),
+                     -n_variables.get(n, 0), -rise.get(n, 0.0), rank.get(n, len(rank)))
     cands.sort(key=key)
-    return Selection(tuple(cands), cands[0] if cands else None)
+    return Selection(tuple(cands), cands[0])

@@ -1,0 +1,108 @@
+"""V of a CONTINUOUS estimated state: the learned value table interpolated between bin centres.
+
+A module's value table lives on quantised states (Table 1: each object's lowest image row y in 6
+bins, theta in 5 bins, plus "out of sight" / "undefined"). Looked up at the quantised state, V
+changes only when the estimate crosses a bin edge, so the reliability g of section 2.4 gets
+evidence a few times per demonstration (FACTS.md). The estimate itself is continuous (a row in
+px, an angle in rad), so the observer can read the table the way a value-function approximator
+would: multilinearly between the centres of neighbouring bins of the ORDERED variables (y and
+theta). Then V moves every frame the performer's state moves, in the direction of the table's
+local slope, and g follows the trend instead of rare crossings.
+
+Rules (all pure functions of the table, the spec and a :class:`~inference.view.SelfView`):
+
+- A variable whose value is "out of sight" / "undefined" is not interpolated: it stays at that
+  discrete value (there is no "between" in view and out of view).
+- Bin centres: the midpoint of each inner bin; the two open end bins get a centre half a
+  neighbouring bin's width beyond their edge (the y end bin is cut at the image's last row).
+  Outside the outermost centres the value is held (no extrapolation).
+- Corners of the interpolation cell that the module never visited in learning carry no value
+  (their V is unknown, not 0); the weights are renormalised over the visited corners. If none is
+  visited the result is None: no evidence.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from itertools import product
+
+from inference.modules import ModuleSpec, StateVariable, _wrap
+from inference.view import SelfView
+
+
+def bin_centres(var: StateVariable, image_height: int = 240) -> tuple[float, ...]:
+    """Centre of every bin of an ordered variable (px for y, rad for theta), ascending."""
+    e = var.edges
+    if len(e) == 1:
+        return (e[0] - 0.5, e[0] + 0.5)
+    inner = [(a + b) / 2.0 for a, b in zip(e, e[1:])]
+    first = e[0] - (e[1] - e[0]) / 2.0
+    last = e[-1] + (e[-1] - e[-2]) / 2.0
+    if var.kind == "y":
+        first = max(first, e[0] / 2.0)
+        last = min(last, (e[-1] + (image_height - 1)) / 2.0)
+    return (first, *inner, last)
+
+
+def axis_weights(x: float, centres: tuple[float, ...]) -> tuple[tuple[int, float], ...]:
+    """The (bin, weight) pairs of ``x`` between the two nearest bin ``centres`` (weights sum to 1)."""
+    if x <= centres[0]:
+        return ((0, 1.0),)
+    if x >= centres[-1]:
+        return ((len(centres) - 1, 1.0),)
+    k = bisect.bisect_right(centres, x) - 1
+    t = (x - centres[k]) / (centres[k + 1] - centres[k])
+    return ((k, 1.0 - t), (k + 1, t))
+
+
+def continuous_value(var: StateVariable, view: SelfView) -> float | None:
+    """The unquantised value of an ordered variable in ``view`` (row px, theta rad), or None when
+    it is out of sight / undefined (the same rules as :func:`inference.modules.variable_value`)."""
+    first = view.get(var.objects[0])
+    if not first.in_view or first.y is None:
+        return None
+    if var.kind == "y":
+        y = float(first.y)
+        return y if math.isfinite(y) else None
+    if var.kind == "theta":
+        second = view.get(var.objects[1])
+        if not second.in_view or first.azimuth is None or second.azimuth is None:
+            return None
+        th = _wrap(float(second.azimuth) - float(first.azimuth))
+        return th if math.isfinite(th) else None
+    return None
+
+
+class ValueInterpolator:
+    """Interpolated V of one module. ``table``: V per value state, None where never visited."""
+
+    def __init__(self, spec: ModuleSpec, table: list[float | None], image_height: int = 240):
+        self.spec = spec
+        self.table = table
+        self.vars = spec.variables
+        self.centres = tuple(bin_centres(v, image_height) if v.kind in ("y", "theta") else () for v in self.vars)
+        # Mixed-radix place value of each variable (first variable most significant).
+        place, p = [], 1
+        for v in reversed(self.vars):
+            place.append(p)
+            p *= v.n_values
+        self.place = tuple(reversed(place))
+
+    def value(self, view: SelfView) -> float | None:
+        """Interpolated V (see the module docstring) of the module's state in ``view``."""
+        axes = []
+        for var, c in zip(self.vars, self.centres):
+            x = continuous_value(var, view) if c else None
+            axes.append(((var.out_value, 1.0),) if x is None else axis_weights(x, c))
+        num = den = 0.0
+        for corner in product(*axes):
+            w, s = 1.0, 0
+            for (idx, wi), pl in zip(corner, self.place):
+                w *= wi
+                s += idx * pl
+            v = self.table[s]
+            if v is None or w <= 0.0:
+                continue
+            num += w * v
+            den += w
+        return num / den if den > 0.0 else None

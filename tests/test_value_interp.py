@@ -1,0 +1,166 @@
+"""V at the continuous estimated state (inference/value_interp.py), the per-module dead-band, the
+selector's band of equal support, and the estimator's ball-at-feet and in-view hysteresis rules."""
+import math
+
+import pytest
+
+from inference.artifact import load_artifact
+from inference.estimation import PerformerViewEstimator, sized_offset
+from inference.estimation import direction as est_direction
+from inference.intention import IntentionEngine
+from inference.modules import load_module_specs, spec_by_name, value_state
+from inference.reliability import ReliabilityTracker
+from inference.selector import select_intention
+from inference.value_interp import ValueInterpolator, axis_weights, bin_centres
+from inference.view import ObjectView, SelfView
+from robot.observation import Track, TrackFrame, TrackStatus, Visibility
+
+SPECS = load_module_specs()
+
+
+def _view(**objs):
+    return SelfView({k: ObjectView(y=y, azimuth=az, visibility=Visibility.FULL) for k, (y, az) in objs.items()})
+
+
+@pytest.mark.timeout(10)
+def test_axis_weights_sum_to_one_and_hold_outside_the_centres():
+    c = (10.0, 20.0, 40.0)
+    assert axis_weights(5.0, c) == ((0, 1.0),)
+    assert axis_weights(50.0, c) == ((2, 1.0),)
+    (i, a), (j, b) = axis_weights(30.0, c)
+    assert (i, j) == (1, 2) and a == pytest.approx(0.5) and b == pytest.approx(0.5)
+
+
+@pytest.mark.timeout(10)
+def test_interpolated_v_is_the_table_at_bin_centres_and_between_neighbours_elsewhere():
+    spec = spec_by_name(SPECS, "GoToBall")
+    table = [0.1, 0.2, 0.4, 0.5, 0.7, 0.9, 0.3]
+    vi = ValueInterpolator(spec, table)
+    centres = bin_centres(spec.variables[0])
+    for k, c in enumerate(centres):
+        assert vi.value(_view(ball=(c, 0.0))) == pytest.approx(table[k])
+    mid = (centres[2] + centres[3]) / 2
+    assert vi.value(_view(ball=(mid, 0.0))) == pytest.approx((table[2] + table[3]) / 2)
+    # Out of sight is not interpolated: the discrete "out" value.
+    assert vi.value(SelfView({})) == pytest.approx(table[6])
+    # V moves every time the row moves (the point of interpolating), monotone with this table.
+    vs = [vi.value(_view(ball=(y, 0.0))) for y in range(int(centres[0]), int(centres[-1]), 3)]
+    assert all(b > a for a, b in zip(vs, vs[1:]))
+
+
+@pytest.mark.timeout(10)
+def test_unvisited_corners_carry_no_value():
+    spec = spec_by_name(SPECS, "GoToBall")
+    c = bin_centres(spec.variables[0])
+    vi = ValueInterpolator(spec, [0.1, 0.2, None, 0.5, 0.7, 0.9, 0.3])
+    # Between bin 1 and the unvisited bin 2: only bin 1 counts, whatever the weight.
+    assert vi.value(_view(ball=((c[1] + c[2]) / 2, 0.0))) == pytest.approx(0.2)
+    assert vi.value(_view(ball=(c[2], 0.0))) is None  # no visited corner at all: no evidence
+
+
+@pytest.mark.timeout(10)
+def test_three_variable_module_agrees_with_the_discrete_table_at_a_cell_centre():
+    spec = spec_by_name(SPECS, "ShootBlue")
+    table = [float(i) for i in range(spec.n_states)]
+    vi = ValueInterpolator(spec, table)
+    cy, ct = bin_centres(spec.variables[0]), bin_centres(spec.variables[2])
+    view = _view(ball=(cy[4], 0.0), blue_goal=(cy[2], ct[3]))
+    assert vi.value(view) == pytest.approx(table[value_state(spec, view)])
+
+
+@pytest.mark.timeout(10)
+def test_per_module_dead_band():
+    tr = ReliabilityTracker(["A", "B"], beta=0.1, eps={"A": 0.05, "B": 0.0})
+    tr.update({"A": 0.0, "B": 0.0})
+    g = tr.update({"A": 0.03, "B": 0.03})  # inside A's band: unchanged; a rise for B
+    assert g == {"A": 0.0, "B": pytest.approx(0.1)}
+    with pytest.raises(ValueError):
+        ReliabilityTracker(["A"], eps=float("nan"))
+
+
+@pytest.mark.timeout(10)
+def test_selector_band_prefers_the_module_that_explains_more():
+    g = {"GoToBall": 1.0, "ShootBlue": 0.7, "PassToTeammate1": 0.6}
+    nv = {"GoToBall": 1, "ShootBlue": 3, "PassToTeammate1": 3}
+    assert select_intention(g, nv).intention == "GoToBall"  # no band: the larger g
+    sel = select_intention(g, nv, band=0.5)
+    assert sel.intention == "ShootBlue" and sel.candidates[:2] == ("ShootBlue", "PassToTeammate1")
+    # Outside the band the larger g still wins.
+    assert select_intention({"GoToBall": 1.0, "ShootBlue": 0.3}, nv, band=0.5).intention == "GoToBall"
+    assert select_intention({"GoToBall": 0.0, "ShootBlue": 0.0}, nv, band=0.5).intention is None
+
+
+def eng_ticks(eng) -> int:
+    """Frames (30 Hz) in one evidence period, plus one."""
+    return int(round(eng.evidence_period_s * 30)) + 1
+
+
+def _trk(tid, name, u, bottom, w, h, vis=Visibility.FULL):
+    return Track(tid, name, TrackStatus.CONFIRMED, u, bottom - h / 2, bottom, w, h, visibility=vis)
+
+
+@pytest.mark.timeout(10)
+def test_ball_at_the_performers_feet_is_in_view_straight_ahead():
+    est = PerformerViewEstimator()
+    # Same column, the ball's apparent size puts it a few cm from the performer.
+    perf = _trk(1, "performer", 160.0, 150.0, 40.0, 20.0)
+    ball = _trk(2, "ball", 163.0, 150.0, 15.5, 15.5, Visibility.PARTIAL)
+    v = est.estimate(TrackFrame(0.0, 0, 320, 240, (perf, ball)), perf)
+    assert v.get("ball").in_view and v.get("ball").azimuth == 0.0
+    # Far from the performer, the ball's own direction is used (here: off to the side).
+    far = _trk(2, "ball", 40.0, 150.0, 15.5, 15.5)
+    est2 = PerformerViewEstimator()
+    v2 = est2.estimate(TrackFrame(0.0, 0, 320, 240, (perf, far)), perf)
+    assert v2.get("ball").in_view and v2.get("ball").azimuth == pytest.approx(0.0, abs=1e-9)  # it faces the ball
+    assert est2._ball_at_feet({"ball": (2.0, 0.0)}) is False
+
+
+@pytest.mark.timeout(10)
+def test_in_view_hysteresis_keeps_an_object_until_past_the_margin():
+    est = PerformerViewEstimator(view_margin_rad=0.3)
+    half = est.hfov / 2
+    perf = _trk(1, "performer", 160.0, 150.0, 40.0, 20.0)
+    goal = _trk(3, "blue_goal", 60.0, 110.0, 60.0, 20.0)
+    k = [0]
+
+    def look(off):
+        """The goal at azimuth ``off`` (rad) from the performer's heading (set directly: with
+        nothing moving, the estimator holds the heading it has)."""
+        est.heading = direction - off
+        k[0] += 1
+        return est.estimate(TrackFrame(k[0] / 30.0, k[0], 320, 240, (perf, goal)), perf).get("blue_goal")
+
+    direction = est_direction(*sized_offset(perf, goal, "blue_goal", est.field, est.intr))
+    assert look(0.0).in_view
+    edge = look(half + 0.15)  # just past the border, but it was in view: held at the border
+    assert edge.in_view and edge.azimuth == pytest.approx(half)
+    assert not look(half + 0.4).in_view  # beyond the margin: out
+    assert not look(half + 0.15).in_view  # and it comes back only inside the field of view
+    assert look(half - 0.1).in_view
+
+
+@pytest.mark.timeout(20)
+def test_interp_engine_gets_evidence_inside_one_bin_and_none_without_objects():
+    modules = load_artifact()
+    eng = IntentionEngine(modules)  # interp mode, the default
+    disc = IntentionEngine(modules, value_mode="discrete")
+    ball = _trk(9, "ball", 100.0, 160.0, 22.0, 22.0)
+    seen_v, seen_d = set(), set()
+    for i in range(30):
+        perf = _trk(1, "performer", 220.0 - 1.0 * i, 150.0, 40.0, 20.0)
+        f = TrackFrame(i / 30.0, i, 320, 240, (perf, ball))
+        (e,) = eng.step(f)
+        (d,) = disc.step(f)
+        seen_v.add(round(e.values["GoToBall"] or -1, 6))
+        seen_d.add(round(d.values["GoToBall"] or -1, 6))
+    assert len(seen_v) > len(seen_d)  # V moves between bin crossings
+    gs = []
+    for i in range(30, 60):  # the observer loses the ball: no evidence, g must stay
+        perf = _trk(1, "performer", 190.0 - 3.0 * (i - 30), 150.0, 40.0, 20.0)
+        (e,) = eng.step(TrackFrame(i / 30.0, i, 320, 240, (perf,)))
+        gs.append(e.g["GoToBall"])
+    # The first tick after the loss still applies the frames WITH the ball of its period; after
+    # that nothing moves g.
+    assert len(set(gs[eng_ticks(eng):])) == 1
+    with pytest.raises(ValueError):
+        IntentionEngine(modules, value_mode="bogus")
