@@ -10,9 +10,17 @@ performer-coloured track id each):
    was seen in ``debounce_frames`` consecutive frames. That is the hysteresis at bin edges: an
    estimate that flickers across an edge would otherwise make V go up and down and g random-walk
    (FACTS.md);
-3. V of the accepted state from the module's value table, and its reliability g
-   (:mod:`inference.reliability`);
-4. the candidates and the intention (:mod:`inference.selector`).
+3. V, by default (``value_mode="interp"``) interpolated from the module's value table at the
+   CONTINUOUS estimated state (:mod:`inference.value_interp`: V then moves every frame the
+   state moves, not only at bin crossings), falling back to the accepted value state's V; and
+   its reliability g (:mod:`inference.reliability`), updated once per ``evidence_period_s``
+   (0.2 s, the modules' decision period) on the mean V of the period against the previous
+   period's, with a dead-band of ``dv_band`` (1 %) of the module's V range: a smaller change is
+   section 2.4's "unchanged". A module whose objects the observer did not see during a whole
+   period gets no evidence (g unchanged). ``value_mode="discrete"`` is the frame-by-frame
+   rule on the debounced value state;
+4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support
+   ``g_band`` (0.5): inside it the module that explains more state variables wins.
 
 Bad input never raises out of :meth:`IntentionEngine.step`: an object that is not a TrackFrame, a
 frame with a non-finite or backward stamp, a track with non-finite or impossible numbers, are
