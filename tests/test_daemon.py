@@ -222,6 +222,9 @@ def test_sigterm_exits_cleanly_and_the_recording_replays_exactly(tmp_path, can_c
     report = json.loads(out.stdout)
     assert out.returncode == 0, report
     assert report["compared"] > 20 and report["differ"] == 0 and report["matching"] == report["compared"]
+    # The comparison must cover real answers, not only "unknown": the performer shoots, so the
+    # recorded intentions name a module on some frames.
+    assert report["with_intention"] > 0, report
 
 
 @pytest.mark.timeout(40)
