@@ -66,6 +66,11 @@ SEEN_OBJECTS = (BALL, YELLOW_GOAL, BLUE_GOAL, TEAMMATE1, TEAMMATE2)
 #: Objects that stand still: their offsets from the performer give its motion.
 LANDMARKS = (YELLOW_GOAL, BLUE_GOAL, TEAMMATE1, TEAMMATE2)
 _USABLE = (TrackStatus.CONFIRMED, TrackStatus.COASTING)
+#: A box this close (px) to a side of the image may be cut by it.
+_EDGE_PX = 1.5
+#: The most a goal's width-based range may exceed its height-based one (ratio). Measured ratio
+#: unhidden: ~1.07 (the box's top and side add height); more means a narrowed (hidden) mouth.
+_GOAL_WIDTH_TRUST = 1.15
 
 
 def wrap(a: float) -> float:
@@ -111,9 +116,21 @@ def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics) -> f
     """Rough distance (m) observer camera -> object centre from the object's apparent size:
     ``fx * D / w`` for a body of known diameter D (the ball: its larger image extent, since a
     sphere partly hidden behind something keeps its diameter in the other direction; a robot or
-    a teammate: its width), ``fy * H / h`` for a goal of known mouth height H."""
+    a teammate: its width). A goal is ranged by the larger of ``fy * H / h`` (its known mouth
+    height H) and ``fx * W / w`` (its known mouth width W): seen obliquely the box's top and side
+    add image height (measured: a goal 5.8 m away ranged at 0.87 of it by height, 0.93 by width,
+    the performer's own width-ranging 0.95; ``benchmarks/bench_estimation.py``) while foreshortening
+    only narrows the mouth, so the larger range is the nearer to the truth. A goal cut off by a
+    side of the image has lost width but not height: height only. A goal partly hidden behind
+    the performer may have lost width too, so the width's range is trusted only up to
+    ``_GOAL_WIDTH_TRUST`` times the height's."""
     if name in (YELLOW_GOAL, BLUE_GOAL):
-        return intr.fy * field.goal_height / max(t.height, 2.0)
+        by_height = intr.fy * field.goal_height / max(t.height, 2.0)
+        left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
+        if left <= _EDGE_PX or right >= intr.width - 1 - _EDGE_PX:
+            return by_height
+        by_width = intr.fx * field.goal_width / max(t.width, 2.0)
+        return max(by_height, min(by_width, _GOAL_WIDTH_TRUST * by_height))
     if name == BALL:
         return intr.fx * 2.0 * field.ball_radius / max(t.width, t.height, 2.0)
     radius = field.teammate_radius if name in (TEAMMATE1, TEAMMATE2) else field.robot_radius

@@ -114,3 +114,21 @@ def test_default_heading_faces_the_ball_while_it_is_away_and_follows_motion_when
     assert view.get("blue_goal").in_view and abs(view.get("blue_goal").azimuth) < 0.35
     with pytest.raises(ValueError):
         PerformerViewEstimator(heading_mode="telepathy")
+
+
+@pytest.mark.timeout(5)
+def test_goal_ranged_by_its_width_unless_cut_or_narrowed():
+    """A goal 5.8 m away, as the cameras draw it (measured: 22 px high, 62 px wide; the box's top
+    and side add height): ranged by its width, nearer the truth than by its height; cut by the
+    image side: by its height; a mouth narrowed by something in front: at most 1.15 x the height's."""
+    from inference.estimation import apparent_range
+
+    intr, field = Intrinsics(), FieldSpec()
+    goal = lambda u, w: Track(3, "blue_goal", TrackStatus.CONFIRMED, u, 60.0, 70.0, w, 22.0)
+    by_height = intr.fy * field.goal_height / 22.0
+    seen = apparent_range(goal(160.0, 62.0), "blue_goal", field, intr)
+    assert abs(seen - 5.8) < abs(by_height - 5.8)
+    assert seen == pytest.approx(intr.fx * field.goal_width / 62.0)
+    assert apparent_range(goal(20.0, 40.0), "blue_goal", field, intr) == pytest.approx(by_height)  # touches u=0
+    narrowed = apparent_range(goal(160.0, 30.0), "blue_goal", field, intr)
+    assert narrowed == pytest.approx(1.15 * by_height)
