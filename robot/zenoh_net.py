@@ -219,10 +219,30 @@ def config_from_args(args: argparse.Namespace, mode: str = "peer"):
 
 # --- publish / subscribe ---------------------------------------------------------------------------
 
-class Publisher:
+class _Declared:
+    """Close (undeclare) a zenoh publisher or subscriber once, also as a context manager."""
+
+    _entity_attr = ""
+
+    def close(self) -> None:
+        try:
+            getattr(self, self._entity_attr).undeclare()
+        except Exception:  # already undeclared with its session
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class Publisher(_Declared):
     """Publishes one topic's wire messages on ``intentbot/<robot_id>/<topic>``: JSON with
     ``Encoding.APPLICATION_JSON``, ``CongestionControl.DROP`` (a slow subscriber never stalls the
     robot's loop: its samples are dropped instead)."""
+
+    _entity_attr = "_pub"
 
     def __init__(self, session, robot_id: str, topic: str, *, express: bool = True):
         import zenoh
@@ -250,17 +270,6 @@ class Publisher:
         """Publish bytes as they are (replay, tests of bad input)."""
         self._pub.put(payload)
 
-    def close(self) -> None:
-        try:
-            self._pub.undeclare()
-        except Exception:  # already undeclared with its session
-            pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 class Received:
@@ -277,7 +286,7 @@ class Received:
         return f"Received({self.key!r}, {type(self.message).__name__}, latency={self.latency_s * 1e3:.2f} ms)"
 
 
-class Subscriber:
+class Subscriber(_Declared):
     """Subscribes ``key_expr`` (e.g. ``intentbot/observer/perception/tracks`` or
     ``intentbot/**``) and decodes every sample with :mod:`robot.wire` by the schema its key
     carries. A payload that does not decode is *dropped and counted* by (key, reason), never
@@ -289,6 +298,8 @@ class Subscriber:
     detail)`` hears every drop. Reasons besides :data:`robot.wire.REASONS`: ``unknown_key`` (a key
     outside :data:`TOPICS`), ``queue_full``, ``callback_error``.
     """
+
+    _entity_attr = "_sub"
 
     def __init__(self, session, key_expr: str, on_message: Callable[[Received], None] | None = None, *,
                  on_drop: Callable[[str, str, str], None] | None = None, maxsize: int = 1000):
@@ -362,17 +373,6 @@ class Subscriber:
             out[reason] += n
         return dict(out)
 
-    def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except Exception:  # already undeclared with its session
-            pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def declare_alive(session, robot_id: str):
