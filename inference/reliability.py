@@ -38,6 +38,8 @@ def update_reliability(g: float, v_prev: float | None, v_now: float | None, beta
         g += beta
     elif dv < -eps and g > 0.0:
         g -= beta
+    else:
+        return g  # unchanged means unchanged: no snapping of a g that did not move
     # Clip, and snap float residue (0.1 added ten times is 0.9999999999999999) onto the bounds.
     g = min(1.0, max(0.0, g))
     if abs(g - 1.0) < 1e-9:

@@ -1,6 +1,6 @@
 """Reliability g (paper section 2.4) and the selector's tie-breaks."""
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from inference.reliability import ReliabilityTracker, update_reliability
 from inference.selector import select_intention
@@ -36,6 +36,7 @@ def test_rising_v_drives_g_to_one_and_falling_to_zero(n, g0):
 @settings(max_examples=100, deadline=None)
 @given(st.floats(min_value=-100, max_value=100, allow_nan=False), st.floats(min_value=0.0, max_value=1.0),
        st.integers(min_value=1, max_value=30))
+@example(v=0.0, g0=1.9218688224297012e-10, n=1)  # found by hypothesis: a tiny g must not snap to 0
 def test_constant_v_leaves_g(v, g0, n):
     g = g0
     for _ in range(n):
