@@ -57,7 +57,7 @@ from collections import Counter, deque
 import numpy as np
 
 from inference.estimation import BALL, LANDMARKS, SEEN_OBJECTS, wrap
-from inference.intention import IntentionEstimate, track_is_sane
+from inference.intention import IntentionEstimate, debounce_state, track_is_sane
 from inference.view import ObjectView, SelfView
 from robot.camera_model import CameraMount, Intrinsics, floor_row, pixel_to_floor
 from robot.field import PERFORMER, FieldSpec
@@ -292,18 +292,8 @@ class TransitionBaseline:
         if view is not None:
             for n in self.names:
                 s = self._value_state(self.specs[n], view)
-                cur = robot.state[n]
-                if cur is None:
-                    robot.state[n] = s
-                elif s != cur:
-                    p, k = robot.pending[n]
-                    k = k + 1 if p == s else 1
-                    if k >= self.debounce_frames:
-                        robot.state[n], robot.pending[n] = s, (None, 0)
-                    else:
-                        robot.pending[n] = (s, k)
-                else:
-                    robot.pending[n] = (None, 0)
+                robot.state[n], robot.pending[n] = debounce_state(
+                    robot.state[n], robot.pending[n], s, self.debounce_frames)
         intention, cands, post = robot.scorer.observe(stamp, robot.state)
         values = {n: (float(self.tables[n][robot.state[n]]) if robot.state[n] is not None else None) for n in self.names}
         return IntentionEstimate(perf.track_id, stamp, values, post, cands, intention,

@@ -49,6 +49,22 @@ log = logging.getLogger(__name__)
 _USABLE = (TrackStatus.CONFIRMED, TrackStatus.COASTING)
 
 
+def debounce_state(current: int | None, pending: tuple[int | None, int], observed: int,
+                   frames: int) -> tuple[int | None, tuple[int | None, int]]:
+    """Hysteresis on a quantised state: a new state replaces ``current`` only after it was
+    ``observed`` in ``frames`` consecutive calls. ``pending`` = (candidate state, times seen).
+    Returns the new (current, pending). Pure; shared by the value method and the baseline."""
+    if current is None:
+        return observed, pending
+    if observed == current:
+        return current, (None, 0)
+    cand, k = pending
+    k = k + 1 if cand == observed else 1
+    if k >= frames:
+        return observed, (None, 0)
+    return current, (observed, k)
+
+
 @dataclass(frozen=True)
 class IntentionEstimate:
     """What the observer believes one performer intends at ``stamp`` (s).
@@ -251,19 +267,8 @@ class IntentionEngine:
 
     def _accept_state(self, robot: _Robot, name: str, s: int) -> None:
         """The debounced value state (hysteresis at bin edges, see the module docstring)."""
-        cur = robot.state[name]
-        if cur is None:
-            robot.state[name] = s
-        elif s != cur:
-            p, k = robot.pending[name]
-            k = k + 1 if p == s else 1
-            if k >= self.debounce_frames:
-                robot.state[name] = s
-                robot.pending[name] = (None, 0)
-            else:
-                robot.pending[name] = (s, k)
-        else:
-            robot.pending[name] = (None, 0)
+        robot.state[name], robot.pending[name] = debounce_state(
+            robot.state[name], robot.pending[name], s, self.debounce_frames)
 
     def _tick(self, robot: _Robot, stamp: float) -> dict[str, float]:
         """Interp mode: section 2.4's update once per evidence period, on the MEAN interpolated V

@@ -415,6 +415,18 @@ def load_module_specs(path: str | Path | None = None) -> list[ModuleSpec]:
     return specs
 
 
+
+def _per_action(values, key: str, names, path, ok, kind: str, expected: str) -> tuple[float, ...]:
+    """An optional list under [actions] with one number per action: () when absent, else the
+    numbers, each passing ``ok``; ModuleSpecError naming ``actions.<key>`` otherwise."""
+    try:
+        out = tuple(float(k) for k in values)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.{key}: expected {kind}") from None
+    if out and (len(out) != len(names) or not all(ok(k) for k in out)):
+        raise ModuleSpecError(f"{path}: actions.{key}: expected {expected}")
+    return out
+
 def load_action_set(path: str | Path | None = None) -> ActionSet:
     """The discrete action set from ``[actions]`` of ``modules.toml``."""
     path = Path(path) if path is not None else DEFAULT_SPEC_PATH
@@ -433,29 +445,14 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
     if isinstance(period, bool) or not isinstance(period, (int, float)) or not 0.0 < period <= 5.0:
         raise ModuleSpecError(f"{path}: actions.decision_period_s: expected seconds in (0, 5]")
     servo = a.get("servo", [])
-    try:
-        servo_t = tuple(float(k) for k in servo)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f"{path}: actions.servo: expected numbers") from None
-    if servo_t and (len(servo_t) != len(names) or not all(math.isfinite(k) for k in servo_t)):
-        raise ModuleSpecError(f"{path}: actions.servo: expected one finite gain per action")
-    orbit = a.get("orbit", [])
-    try:
-        orbit_t = tuple(float(k) for k in orbit)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f"{path}: actions.orbit: expected 0/1 flags") from None
-    if orbit_t and (len(orbit_t) != len(names) or not all(k in (0.0, 1.0) for k in orbit_t)):
-        raise ModuleSpecError(f"{path}: actions.orbit: expected one 0/1 flag per action")
+    servo_t = _per_action(servo, "servo", names, path, math.isfinite, "numbers", "one finite gain per action")
+    orbit_t = _per_action(a.get("orbit", []), "orbit", names, path, lambda k: k in (0.0, 1.0),
+                          "0/1 flags", "one 0/1 flag per action")
     when = a.get("when", [])
     if not isinstance(when, list) or (when and (len(when) != len(names) or not all(w in ("seen", "lost", "any") for w in when))):
         raise ModuleSpecError(f"{path}: actions.when: expected one of \"seen\", \"lost\", \"any\" per action")
-    search = a.get("search", [])
-    try:
-        search_t = tuple(float(k) for k in search)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f"{path}: actions.search: expected 0/1 flags") from None
-    if search_t and (len(search_t) != len(names) or not all(k in (0.0, 1.0) for k in search_t)):
-        raise ModuleSpecError(f"{path}: actions.search: expected one 0/1 flag per action")
+    search_t = _per_action(a.get("search", []), "search", names, path, lambda k: k in (0.0, 1.0),
+                           "0/1 flags", "one 0/1 flag per action")
     min_hold = a.get("min_hold", 1)
     if isinstance(min_hold, bool) or not isinstance(min_hold, int) or not 1 <= min_hold <= 50:
         raise ModuleSpecError(f"{path}: actions.min_hold: expected decisions in 1..50, got {min_hold!r}")

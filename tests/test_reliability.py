@@ -87,3 +87,18 @@ def test_selector_larger_g_beats_more_variables_and_rise_breaks_equal_variables(
     assert select_intention(g, nv, {"ShootBlue": 0.3, "ShootYellow": 0.1}).intention == "ShootBlue"
     # Full tie: the given order decides, deterministically.
     assert select_intention(g, nv, order=["ShootYellow", "ShootBlue", "GoToBall"]).intention == "ShootYellow"
+
+
+def test_debounce_state_needs_consecutive_sightings():
+    from inference.intention import debounce_state
+
+    state, pending = debounce_state(None, (None, 0), 4, 3)
+    assert state == 4  # the first state is taken at once
+    for expected in (4, 4):  # 7 seen twice: not yet
+        state, pending = debounce_state(state, pending, 7, 3)
+        assert state == expected
+    state, pending = debounce_state(state, pending, 4, 3)  # back to 4: the count restarts
+    assert (state, pending) == (4, (None, 0))
+    for _ in range(3):
+        state, pending = debounce_state(state, pending, 7, 3)
+    assert (state, pending) == (7, (None, 0))
