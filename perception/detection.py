@@ -30,6 +30,12 @@ log = logging.getLogger(__name__)
 #: (40x30 at 320x240) while regions stay tight around small objects.
 CELL_PX = 8
 
+#: The labelling algorithm: the block-based one (Grana's BBDT) labels a 320x240 mask in about a
+#: third of the time of OpenCV's default choice here, with the same components (any algorithm
+#: gives the same partition of the pixels; only label numbers could differ, and blobs are
+#: ordered by area and position, not by label).
+CCL_ALGORITHM = cv2.CCL_BBDT
+
 
 class DetectionInputError(ValueError):
     """The image is not a non-empty BGR uint8 array of shape (H, W, 3)."""
@@ -70,7 +76,7 @@ def class_mask(hsv: np.ndarray, color: ColorSection) -> np.ndarray:
 def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: int = 1) -> list[Blob]:
     """8-connected components of a uint8 mask with at least ``min_area`` px, shifted by
     ``offset`` = (column, row) of the mask's top-left pixel in the full image."""
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, CCL_ALGORITHM)
     ox, oy = offset
     out = []
     for i in range(1, n):
@@ -79,6 +85,12 @@ def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: 
             continue
         out.append(Blob(left + ox, top + oy, w, h, area, float(centroids[i, 0]) + ox, float(centroids[i, 1]) + oy))
     return out
+
+
+def _blob_order(b: Blob) -> tuple[int, int, int]:
+    """Largest first; ties by top row, then left column (px), so the order is the same whatever
+    region or labelling found the blob."""
+    return (-b.area, b.top, b.left)
 
 
 def visibility_of_bbox(left: int, top: int, width: int, height: int, image_w: int, image_h: int) -> Visibility:
@@ -113,7 +125,7 @@ def regions_of_interest(loose: np.ndarray, cell: int = CELL_PX) -> list[tuple[in
         loose = cv2.copyMakeBorder(loose, 0, ph - h, 0, pw - w, cv2.BORDER_CONSTANT, value=0)
     # INTER_AREA at an integer factor is the exact cell mean: one set pixel gives >= 255/64 > 0.
     pooled = cv2.resize(loose, (pw // cell, ph // cell), interpolation=cv2.INTER_AREA)
-    n, _, stats, _ = cv2.connectedComponentsWithStats((pooled > 0).view(np.uint8), connectivity=8)
+    n, _, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(pooled, 8, cv2.CV_32S, CCL_ALGORITHM)
     boxes = [[int(s[0]), int(s[1]), int(s[0] + s[2]), int(s[1] + s[3])] for s in stats[1:n]]
     merged = True
     while merged and len(boxes) > 1:
@@ -151,6 +163,13 @@ class ColorDetector:
         self._loose_lo, self._loose_hi = loose_bounds(self.colors)
         self._ranges = {name: [(np.array(lo, np.uint8), np.array(hi, np.uint8)) for lo, hi in hsv_ranges(c)]
                         for name, c in self.colors.items()}
+        self._names = tuple(self.colors)
+        self._range_list = tuple(self._ranges[n] for n in self._names)
+        # class k x hue bin (0..179): 1 where the class's hue box admits the hue
+        self._hue_members = np.zeros((len(self._names), 180), np.float32)
+        for k, ranges in enumerate(self._range_list):
+            for lo, hi in ranges:
+                self._hue_members[k, int(lo[0]):int(hi[0]) + 1] = 1.0
         self._kernel = (cv2.getStructuringElement(cv2.MORPH_RECT, (open_kernel_px, open_kernel_px))
                         if open_kernel_px > 1 else None)
 
@@ -158,7 +177,12 @@ class ColorDetector:
         """All detections in one BGR uint8 (H, W, 3) image taken at ``stamp`` s, frame ``seq``.
 
         Per class at most ``max_count`` blobs (the largest) with at least ``min_area_px`` px, in
-        decreasing area. Raises :class:`DetectionInputError` for an image of the wrong kind."""
+        decreasing area. Raises :class:`DetectionInputError` for an image of the wrong kind.
+
+        Inside each region of interest the hue histogram of the loosely admitted pixels names the
+        classes that can be there (a class's pixels have a hue in its box and pass the loose
+        bounds), so a region holding one goal runs one ``inRange``, not one per class; each
+        class's components are then labelled only inside the bounding box of its own pixels."""
         if not isinstance(image_bgr, np.ndarray) or image_bgr.dtype != np.uint8 or image_bgr.ndim != 3 \
                 or image_bgr.shape[2] != 3 or image_bgr.shape[0] == 0 or image_bgr.shape[1] == 0:
             raise DetectionInputError(
@@ -167,21 +191,29 @@ class ColorDetector:
         h, w = image_bgr.shape[:2]
         hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
         loose = cv2.inRange(hsv, self._loose_lo, self._loose_hi)
-        found: dict[str, list[Blob]] = {name: [] for name in self.colors}
+        found: dict[str, list[Blob]] = {}
         for x, y, rw, rh in regions_of_interest(loose):
             roi = hsv[y:y + rh, x:x + rw]
-            for name, ranges in self._ranges.items():
+            hue_hist = cv2.calcHist([roi], [0], loose[y:y + rh, x:x + rw], [180], [0, 180])
+            for k in np.flatnonzero(self._hue_members @ hue_hist.reshape(-1)):
+                name, ranges = self._names[k], self._range_list[k]
                 mask = cv2.inRange(roi, *ranges[0])
                 for lo, hi in ranges[1:]:
                     mask |= cv2.inRange(roi, lo, hi)
                 if self._kernel is not None:
                     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-                if not cv2.countNonZero(mask):
+                bx, by, bw, bh = cv2.boundingRect(mask)
+                if bw == 0:  # hue matched, saturation or value did not
                     continue
-                found[name].extend(blobs_of_mask(mask, (x, y), self.colors[name].min_area_px))
+                blobs = blobs_of_mask(mask[by:by + bh, bx:bx + bw], (x + bx, y + by), self.colors[name].min_area_px)
+                if blobs:
+                    found.setdefault(name, []).extend(blobs)
         detections = []
-        for name, blobs in found.items():
-            blobs.sort(key=lambda b: (-b.area, b.top, b.left))
+        for name in self._names:  # configuration order, as detect_whole_image
+            blobs = found.get(name)
+            if not blobs:
+                continue
+            blobs.sort(key=_blob_order)
             for blob in blobs[: self.colors[name].max_count]:
                 detections.append(detection_of_blob(name, blob, w, h))
         return DetectionFrame(stamp=float(stamp), seq=int(seq), width=w, height=h, detections=tuple(detections))
@@ -197,7 +229,7 @@ class ColorDetector:
             if self._kernel is not None:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
             blobs = blobs_of_mask(mask, (0, 0), color.min_area_px)
-            blobs.sort(key=lambda b: (-b.area, b.top, b.left))
+            blobs.sort(key=_blob_order)
             detections += [detection_of_blob(name, b, w, h) for b in blobs[: color.max_count]]
         return DetectionFrame(stamp=float(stamp), seq=int(seq), width=w, height=h, detections=tuple(detections))
 
