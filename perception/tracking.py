@@ -22,6 +22,17 @@ each track's prediction, gated at ``gate_chi2`` (chi-square, 3 degrees of freedo
 ``scipy.optimize.linear_sum_assignment`` on the negative log-likelihood d^2 + ln det S, so a
 long-coasting track with a huge covariance does not steal detections from a well-localised one.
 
+The lean filter. The constant-velocity model over (u, v, bottom) is three independent 2-state
+blocks (position, velocity) per axis: F, Q, R and H are block-diagonal, and so P stays
+block-diagonal from its diagonal start (and S = H P H^T + R diagonal). :func:`cv_predict` and
+:func:`cv_update` are the per-axis 2x2 arithmetic in plain floats, pure; a :class:`LeanFilter`
+loads each track's ``KalmanFilter.x`` and the blocks of ``.P`` at the start of a frame and writes
+them back in place at its end (with the F and Q used, cached per ``dt``: frames come at a steady
+rate), so the filterpy object stays the state between frames. The innovation and its variance
+computed for gating are the ones the update uses. The result equals filterpy's generic 6-state
+``predict``/``update`` to rounding (tested to 1e-9 on random sequences); ``ObjectTracker(lean=False)``
+runs filterpy's own methods, the reference for that test and the benchmark's "before".
+
 Life cycle: TENTATIVE (born from an unmatched detection) -> CONFIRMED after ``confirm_hits``
 hits -> COASTING while not detected -> LOST once unseen for ``max_coast_s``, reported in one frame
 and then deleted. A tentative track missed ``tentative_max_misses`` frames in a row is deleted
@@ -93,6 +104,83 @@ def measurement(d: Detection) -> np.ndarray:
     return np.array([d.u, d.v, d.bottom], dtype=float)
 
 
+#: Flat indices into a 6x6 P of the three axis blocks, axis by axis: P[i, i], P[i, i+3],
+#: P[i+3, i], P[i+3, i+3] for i = 0, 1, 2 (u, v, bottom).
+BLOCK_INDEX = np.array([[6 * i + i, 6 * i + i + 3, 6 * (i + 3) + i, 6 * (i + 3) + i + 3] for i in range(3)]).ravel()
+
+
+def process_noise_terms(dt: float, accel_sigma: float) -> tuple[float, float, float]:
+    """(q_pp px^2, q_pv px^2/s, q_vv px^2/s^2): one axis's white-acceleration process noise over
+    ``dt`` s for ``accel_sigma`` px/s^2, the entries of the 2x2 block of :func:`process_noise`."""
+    q = accel_sigma ** 2
+    return dt ** 4 / 4.0 * q, dt ** 3 / 2.0 * q, dt ** 2 * q
+
+
+def cv_predict(x: list[float], p: list[float], dt: float, q: tuple[float, float, float]) -> tuple[list[float], list[float]]:
+    """The constant-velocity prediction over ``dt`` s, axis block by axis block. Pure.
+
+    ``x``: (u, v, bottom, du/dt, dv/dt, dbottom/dt) px, px/s; ``p``: the 12 block entries of P in
+    :data:`BLOCK_INDEX` order; ``q``: :func:`process_noise_terms`. Per axis with F = [[1, dt],
+    [0, 1]]: x <- F x, P <- F P F^T + Q. Returns the new (x, p)."""
+    qpp, qpv, qvv = q
+    xo = [x[0] + dt * x[3], x[1] + dt * x[4], x[2] + dt * x[5], x[3], x[4], x[5]]
+    po = []
+    for i in range(0, 12, 4):
+        a, b, c, d = p[i], p[i + 1], p[i + 2], p[i + 3]
+        po += (a + dt * c + dt * (b + dt * d) + qpp, b + dt * d + qpv, c + dt * d + qpv, d + qvv)
+    return xo, po
+
+
+def cv_innovation(x: list[float], p: list[float], z: tuple[float, float, float],
+                  r: tuple[float, float, float]) -> tuple[list[float], list[float]]:
+    """Innovation y = z - H x (px) and its variance s (px^2) per axis: S = H P H^T + R is
+    diagonal (P block-diagonal, R diagonal ``r``), so the Mahalanobis distance is
+    sum(y_i^2 / s_i) and ln det S = sum(ln s_i). Pure."""
+    return [z[0] - x[0], z[1] - x[1], z[2] - x[2]], [p[0] + r[0], p[4] + r[1], p[8] + r[2]]
+
+
+def cv_update(x: list[float], p: list[float], y: list[float], s: list[float]) -> tuple[list[float], list[float]]:
+    """The Kalman update with innovation ``y`` and its variance ``s`` (:func:`cv_innovation`,
+    computed once for gating), axis block by axis block: K = P H^T / s, x <- x + K y,
+    P <- P - s K K^T. Returns the new (x, p). Pure."""
+    xo = list(x)
+    po = []
+    for i in range(3):
+        a, b, c, d = p[4 * i:4 * i + 4]
+        si = s[i]
+        k0, k1 = a / si, c / si
+        xo[i] += k0 * y[i]
+        xo[i + 3] += k1 * y[i]
+        po += (a - si * k0 * k0, b - si * k0 * k1, c - si * k1 * k0, d - si * k1 * k1)
+    return xo, po
+
+
+class LeanFilter:
+    """The working copy of one track's ``KalmanFilter`` state as Python floats: :meth:`load` reads
+    ``kf.x`` and the axis blocks of ``kf.P`` (the filter's own state stays the truth between
+    frames), :meth:`store` writes them back in place, with the F and Q last moved by."""
+
+    __slots__ = ("kf", "x", "p", "f", "q")
+
+    def __init__(self, kf: KalmanFilter):
+        self.kf = kf
+        self.f = self.q = None
+        self.load()
+
+    def load(self) -> None:
+        self.x = self.kf.x.ravel().tolist()
+        self.p = self.kf.P.ravel()[BLOCK_INDEX].tolist()
+
+    def store(self) -> None:
+        kf = self.kf
+        if not kf.P.flags.c_contiguous:  # ravel() below must be a view to write through
+            kf.P = np.ascontiguousarray(kf.P)
+        kf.x[:, 0] = self.x
+        kf.P.ravel()[BLOCK_INDEX] = self.p  # the cross-axis entries are zero and stay so
+        if self.f is not None:
+            kf.F, kf.Q = self.f, self.q
+
+
 @dataclass
 class _TrackState:
     track_id: int
@@ -106,6 +194,7 @@ class _TrackState:
     hits: int = 1
     misses: int = 0
     status: TrackStatus = TrackStatus.TENTATIVE
+    lean: LeanFilter | None = None  # the working copy of kf in a lean tracker
 
 
 @dataclass
@@ -125,10 +214,17 @@ class ObjectTracker:
     """Multi-object tracker over :class:`DetectionFrame` s; see the module docstring.
 
     ``max_counts``: object name -> how many objects of that class can exist (from the colour
-    config's ``max_count``); a class not listed is unbounded (no re-acquisition)."""
+    config's ``max_count``); a class not listed is unbounded (no re-acquisition). ``lean``: the
+    block-wise filter arithmetic of the module docstring (default); False runs filterpy's generic
+    ``predict``/``update`` and a full 3x3 innovation covariance in gating, the same results slower."""
 
-    def __init__(self, params: TrackerParams | None = None, max_counts: Mapping[str, int] | None = None):
+    #: F/Q blocks kept for this many distinct dt values (a steady camera needs a handful).
+    MODEL_CACHE = 32
+
+    def __init__(self, params: TrackerParams | None = None, max_counts: Mapping[str, int] | None = None, *,
+                 lean: bool = True):
         self.params = params or TrackerParams()
+        self.lean = bool(lean)
         self.max_counts = dict(max_counts or {})
         self.counters = TrackerCounters()
         self._tracks: list[_TrackState] = []
@@ -137,6 +233,8 @@ class ObjectTracker:
         self._last_output: TrackFrame | None = None
         p = self.params
         self._r = np.eye(3) * p.meas_sigma_px ** 2
+        self._r_diag = tuple(self._r.diagonal().tolist())
+        self._models: dict[float, tuple[tuple[float, float, float], np.ndarray, np.ndarray]] = {}
 
     # -- the life cycle ------------------------------------------------------------------------
     def update(self, frame: DetectionFrame) -> TrackFrame:
@@ -151,7 +249,16 @@ class ObjectTracker:
         self.counters.frames += 1
         dt = 0.0 if self._last_stamp is None else stamp - self._last_stamp
         self._last_stamp = stamp
-        if dt > 0.0:
+        if self.lean:
+            for t in self._tracks:
+                t.lean.load()  # between frames the KalmanFilter's own x and P are the state
+        if dt > 0.0 and self.lean:
+            q, f6, q6 = self._model(dt)
+            for t in self._tracks:
+                lf = t.lean
+                lf.x, lf.p = cv_predict(lf.x, lf.p, dt, q)
+                lf.f, lf.q = f6, q6
+        elif dt > 0.0:
             f, q = transition(dt), process_noise(dt, self.params.accel_sigma_px_s2)
             for t in self._tracks:
                 t.kf.predict(F=f, Q=q)
@@ -182,9 +289,9 @@ class ObjectTracker:
         matched: set[int] = set()
         for name, dets in by_class.items():
             tracks = [t for t in self._tracks if t.name == name]
-            pairs, unmatched = self._associate(tracks, dets)
+            pairs, unmatched, innov = self._associate(tracks, dets)
             for ti, di in pairs:
-                self._correct(tracks[ti], dets[di], stamp)
+                self._correct(tracks[ti], dets[di], stamp, innov(ti, di) if innov else None)
                 matched.add(id(tracks[ti]))
             for di in unmatched:
                 self._birth_or_reacquire(name, dets[di], stamp, matched)
@@ -206,6 +313,9 @@ class ObjectTracker:
             survivors.append(t)
             out_tracks.append(self._record(t, stamp))
         self._tracks = survivors
+        if self.lean:
+            for t in survivors:
+                t.lean.store()
         out_tracks.sort(key=lambda tr: tr.track_id)
         self._last_output = TrackFrame(stamp, frame.seq, frame.width, frame.height, tuple(out_tracks))
         return self._last_output
@@ -217,27 +327,55 @@ class ObjectTracker:
         self._last_output = None
 
     # -- pieces --------------------------------------------------------------------------------
-    def _associate(self, tracks: list[_TrackState], dets: list[Detection]) -> tuple[list[tuple[int, int]], list[int]]:
-        """(track index, detection index) pairs and the unmatched detection indices. A first pass
-        at ``gate_chi2`` over everything; a second at ``loose_gate_chi2`` over what is left, so
+    def _model(self, dt: float) -> tuple[tuple[float, float, float], np.ndarray, np.ndarray]:
+        """(process noise terms of one axis, F, Q) for ``dt`` s, cached by the exact dt."""
+        m = self._models.get(dt)
+        if m is None:
+            if len(self._models) >= self.MODEL_CACHE:
+                self._models.clear()  # an irregular camera: every dt is new, keep memory bounded
+            sigma = self.params.accel_sigma_px_s2
+            f6, q6 = transition(dt), process_noise(dt, sigma)
+            f6.flags.writeable = q6.flags.writeable = False  # shared by every track's filter
+            m = self._models[dt] = (process_noise_terms(dt, sigma), f6, q6)
+        return m
+
+    def _associate(self, tracks: list[_TrackState], dets: list[Detection]):
+        """(track index, detection index) pairs, the unmatched detection indices, and (lean) a
+        function (ti, di) -> (innovation, its variance) for the update. A first pass at
+        ``gate_chi2`` over everything; a second at ``loose_gate_chi2`` over what is left, so
         noise worse than ``meas_sigma_px`` does not split one object into two tracks."""
         if not tracks:
-            return [], list(range(len(dets)))
+            return [], list(range(len(dets))), None
+        if self.lean:
+            r = self._r_diag
+            innov = [[cv_innovation(t.lean.x, t.lean.p, (d.u, d.v, d.bottom), r) for d in dets] for t in tracks]
+            d2 = [[y[0] * y[0] / s[0] + y[1] * y[1] / s[1] + y[2] * y[2] / s[2] for y, s in row] for row in innov]
+            get = lambda ti, di: innov[ti][di]
+            if len(tracks) == 1 and len(dets) == 1:
+                return (([(0, 0)], []) if d2[0][0] <= self.params.loose_gate_chi2 else ([], [0])) + (get,)
+            s_of = [row[0][1] for row in innov]  # S does not depend on the detection
+            logdet = [math.log(s[0]) + math.log(s[1]) + math.log(s[2]) for s in s_of]
+            d2a = np.array(d2)
+            return (*self._assign(d2a, d2a + np.array(logdet)[:, None]), get)
         if len(tracks) == 1 and len(dets) == 1:
             # the common case (one ball, one goal): both passes reduce to the loose gate
             t, d = tracks[0], dets[0]
             y = np.array([d.u, d.v, d.bottom]) - t.kf.x[:3, 0]
             d2_single = float(y @ np.linalg.solve(t.kf.P[:3, :3] + self._r, y))
-            return ([(0, 0)], []) if d2_single <= self.params.loose_gate_chi2 else ([], [0])
+            return ([(0, 0)], [], None) if d2_single <= self.params.loose_gate_chi2 else ([], [0], None)
         # one batched inverse per class: S = H P H^T + R is the position block of P plus R
         s = np.stack([t.kf.P[:3, :3] for t in tracks]) + self._r
         s_inv = np.linalg.inv(s)
         logdet = np.linalg.slogdet(s)[1]
         y = np.array([[d.u, d.v, d.bottom] for d in dets])[None, :, :] - np.stack([t.kf.x[:3, 0] for t in tracks])[:, None, :]
         d2 = np.einsum("nmi,nij,nmj->nm", y, s_inv, y)
-        nll = d2 + logdet[:, None]
+        return (*self._assign(d2, d2 + logdet[:, None]), None)
+
+    def _assign(self, d2: np.ndarray, nll: np.ndarray) -> tuple[list[tuple[int, int]], list[int]]:
+        """Two-pass gated assignment on the (tracks, detections) Mahalanobis distances ``d2`` and
+        costs ``nll``: pairs and the unmatched detection indices."""
         pairs: list[tuple[int, int]] = []
-        free_t, free_d = list(range(len(tracks))), list(range(len(dets)))
+        free_t, free_d = list(range(d2.shape[0])), list(range(d2.shape[1]))
         for gate in (self.params.gate_chi2, self.params.loose_gate_chi2):
             if not free_t or not free_d:
                 break
@@ -251,8 +389,16 @@ class ObjectTracker:
             free_d = [j for j in free_d if j not in used_d]
         return pairs, free_d
 
-    def _correct(self, t: _TrackState, d: Detection, stamp: float) -> None:
-        t.kf.update(measurement(d), R=self._r)
+    def _correct(self, t: _TrackState, d: Detection, stamp: float,
+                 innovation: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Update ``t`` with ``d``; ``innovation``: (y, s) of gating, reused (lean only)."""
+        if self.lean:
+            lf = t.lean
+            if innovation is None:
+                innovation = cv_innovation(lf.x, lf.p, (d.u, d.v, d.bottom), self._r_diag)
+            lf.x, lf.p = cv_update(lf.x, lf.p, *innovation)
+        else:
+            t.kf.update(measurement(d), R=self._r)
         t.last_seen = stamp
         t.hits += 1
         t.misses = 0
@@ -284,6 +430,8 @@ class ObjectTracker:
                 return  # more blobs than objects: the detector keeps max_count, so this is rare
             t = min(coasting, key=lambda c: c.last_seen)
             t.kf = self._new_filter(d)
+            if self.lean:
+                t.lean = LeanFilter(t.kf)
             self.counters.reacquired += 1
             self._correct(t, d, stamp)
             t.hits -= 1  # re-initialised on this detection, not corrected by it
@@ -291,6 +439,8 @@ class ObjectTracker:
             return
         t = _TrackState(self._next_id, name, self._new_filter(d), stamp, stamp,
                         float(d.bbox[2]), float(d.bbox[3]), d.visibility)
+        if self.lean:
+            t.lean = LeanFilter(t.kf)
         if self.params.confirm_hits <= 1:
             t.status = TrackStatus.CONFIRMED
         self._next_id += 1
@@ -299,8 +449,12 @@ class ObjectTracker:
         matched.add(id(t))
 
     def _record(self, t: _TrackState, stamp: float) -> Track:
-        x, pm = t.kf.x[:, 0], t.kf.P
+        if t.lean is not None:
+            x, var_u, var_v = t.lean.x, t.lean.p[0], t.lean.p[4]
+        else:
+            x = t.kf.x[:, 0].tolist()
+            var_u, var_v = float(t.kf.P[0, 0]), float(t.kf.P[1, 1])
         return Track(track_id=t.track_id, name=t.name, status=t.status,
-                     u=float(x[0]), v=float(x[1]), bottom=float(x[2]), width=t.width, height=t.height,
-                     vu=float(x[3]), vv=float(x[4]), sigma_px=float(math.sqrt(max(0.0, (pm[0, 0] + pm[1, 1]) / 2.0))),
+                     u=x[0], v=x[1], bottom=x[2], width=t.width, height=t.height,
+                     vu=x[3], vv=x[4], sigma_px=math.sqrt(max(0.0, (var_u + var_v) / 2.0)),
                      age_s=stamp - t.born, since_seen_s=stamp - t.last_seen, visibility=t.visibility)

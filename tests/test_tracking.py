@@ -9,7 +9,8 @@ import pytest
 
 from perception.detection import ColorDetector, perturb
 from perception.pipeline import Perception
-from perception.tracking import ObjectTracker, TrackerParams
+from perception.tracking import (BLOCK_INDEX, ObjectTracker, TrackerParams, cv_innovation, cv_predict, cv_update,
+                                  process_noise, process_noise_terms, transition)
 from robot.camera_model import Intrinsics
 from robot.config import _default_colors
 from robot.field import FLOOR_RGB, OBJECT_RGB
@@ -227,3 +228,112 @@ def test_pipeline_accepts_images_and_detection_frames():
     assert dets2 is ready and tracks2.tracks[0].track_id == tracks.tracks[0].track_id
     with pytest.raises(TypeError):
         perception.process("not a frame")
+
+
+# --- the lean filter: the same numbers as filterpy's generic filter ------------------------------
+
+def _kf_reference(x0: np.ndarray, p0: np.ndarray):
+    from filterpy.kalman import KalmanFilter
+
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x, kf.P = x0.reshape(6, 1).copy(), p0.copy()
+    kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    return kf
+
+
+def _full_p(p12: list[float]) -> np.ndarray:
+    out = np.zeros(36)
+    out[BLOCK_INDEX] = p12
+    return out.reshape(6, 6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_block_arithmetic_equals_filterpy_predict_update_on_random_sequences(seed):
+    """Random start states, random dt (5-200 ms), random accel and measurement noise, random
+    misses: the per-axis 2x2 predict/update gives filterpy's 6-state x and P to 1e-9 (relative
+    to their size), and the gating innovation is filterpy's y and diag(S)."""
+    rng = np.random.default_rng(seed)
+    sigma_a, sigma_z = float(rng.uniform(50, 800)), float(rng.uniform(0.5, 5))
+    r = np.eye(3) * sigma_z ** 2
+    x0 = np.concatenate([rng.uniform(0, 320, 3), rng.uniform(-200, 200, 3)])
+    p0 = np.diag(np.concatenate([rng.uniform(1, 20, 3), rng.uniform(100, 3e4, 3)]))
+    kf = _kf_reference(x0, p0)
+    x, p = x0.tolist(), p0.ravel()[BLOCK_INDEX].tolist()
+    for step in range(200):
+        dt = float(rng.uniform(0.005, 0.2))
+        kf.predict(F=transition(dt), Q=process_noise(dt, sigma_a))
+        x, p = cv_predict(x, p, dt, process_noise_terms(dt, sigma_a))
+        if rng.random() < 0.8:
+            z = kf.x[:3, 0] + rng.normal(0, 3 * sigma_z, 3)
+            y, s = cv_innovation(x, p, tuple(z), tuple(r.diagonal()))
+            kf.update(z, R=r)
+            np.testing.assert_allclose(y, kf.y[:, 0], rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(np.diag(s), kf.S, rtol=1e-9, atol=1e-9)  # S is diagonal
+            x, p = cv_update(x, p, y, s)
+        scale_x, scale_p = np.abs(kf.x).max(), np.abs(kf.P).max()
+        np.testing.assert_allclose(x, kf.x[:, 0], rtol=0, atol=1e-9 * scale_x, err_msg=f"x at step {step}")
+        np.testing.assert_allclose(_full_p(p), kf.P, rtol=0, atol=1e-9 * scale_p, err_msg=f"P at step {step}")
+
+
+def _scenario_frames(seed: int) -> list[DetectionFrame]:
+    """Three classes, two same-colour robots crossing, 2 px noise, 10 % dropped frames, an
+    occlusion, a far re-acquisition, irregular stamps and a repeated stamp."""
+    rng = np.random.default_rng(seed)
+    frames, t = [], 0.0
+    for k in range(240):
+        dets = [det("performer", 40 + 100 * t, 120.0, 150.0), det("performer", 280 - 100 * t, 125.0, 140.0)]
+        if not 2.0 <= t < 2.6:
+            dets.append(det("teammate2", 60 + 40 * t, 100.0, 120.0))
+        dets.append(det("ball", 50.0, 50.0, 56.0) if t < 3.0 else det("ball", 280.0, 200.0, 206.0))
+        frames.append(perturb(frame(t, k, *dets), 2.0, 0.1, rng))
+        t += 0.0 if k == 100 else float(rng.uniform(0.02, 0.045))
+    return frames
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_lean_tracker_gives_the_plain_filterpy_trackers_tracks(seed):
+    """The whole tracker, lean against plain filterpy (full 3x3 S in gating, filterpy's own
+    predict and update): same ids, statuses and life cycle, numbers equal to 1e-9."""
+    counts = {"performer": 4, "teammate2": 1, "ball": 1}
+    lean, plain = ObjectTracker(max_counts=counts), ObjectTracker(max_counts=counts, lean=False)
+    fields = ("u", "v", "bottom", "vu", "vv", "sigma_px", "width", "height", "age_s", "since_seen_s")
+    for f in _scenario_frames(seed):
+        a, b = lean.update(f), plain.update(f)
+        assert [(x.track_id, x.name, x.status, x.visibility) for x in a.tracks] == \
+               [(x.track_id, x.name, x.status, x.visibility) for x in b.tracks]
+        for x, y in zip(a.tracks, b.tracks):
+            for name in fields:
+                assert getattr(x, name) == pytest.approx(getattr(y, name), rel=1e-9, abs=1e-9), (f.seq, name)
+    assert lean.counters == plain.counters
+    assert lean.counters.reacquired == 1 and lean.counters.births == 4
+
+
+def test_the_kalman_filter_object_holds_the_state_between_frames():
+    """The lean tracker writes x, P, F and Q into each track's filterpy KalmanFilter, and reads
+    them back: an edit of kf.x between frames is what the next frame predicts from."""
+    tracker = ObjectTracker(max_counts={"ball": 1})
+    for k in range(5):
+        out = tracker.update(frame(k / FPS, k, det("ball", 100.0 + 3 * k, 50.0, 56.0)))
+    (t,) = tracker._tracks
+    (tr,) = out.tracks
+    assert (tr.u, tr.v, tr.bottom, tr.vu, tr.vv) == tuple(t.kf.x[:5, 0])
+    assert tr.sigma_px == pytest.approx(math.sqrt((t.kf.P[0, 0] + t.kf.P[1, 1]) / 2))
+    dt = 4 / FPS - 3 / FPS  # the last step's dt, exactly as the tracker computed it
+    np.testing.assert_array_equal(t.kf.F, transition(dt))
+    np.testing.assert_array_equal(t.kf.Q, process_noise(dt, tracker.params.accel_sigma_px_s2))
+    off_block = np.ones((6, 6), bool)
+    off_block.ravel()[BLOCK_INDEX] = False
+    assert not t.kf.P[off_block].any()  # block-diagonal, as the lean arithmetic assumes
+    t.kf.x[0, 0] += 40.0  # moved by hand: the next prediction starts there
+    t.kf.x[3, 0] = 0.0
+    out = tracker.update(frame(5 / FPS, 5))
+    assert out.tracks[0].u == pytest.approx(tr.u + 40.0)
+
+
+def test_model_cache_stays_bounded_with_an_irregular_camera():
+    tracker = ObjectTracker()
+    t = 0.0
+    for k in range(200):
+        tracker.update(frame(t, k, det("ball", 100.0, 50.0, 56.0)))
+        t += 0.03 + 1e-5 * k  # every dt new
+    assert 0 < len(tracker._models) <= ObjectTracker.MODEL_CACHE
