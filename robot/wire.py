@@ -31,6 +31,11 @@ from typing import Any, Callable
 
 from robot.observation import Detection, DetectionFrame, Track, TrackFrame, TrackStatus, Visibility
 
+try:  # a C JSON encoder ~10x faster than the stdlib's; encoding only (see _dumps)
+    import orjson as _orjson
+except ImportError:  # pragma: no cover - the stdlib path below is complete on its own
+    _orjson = None
+
 #: Reasons a payload is refused; also the drop counters' keys.
 REASONS = ("not_json", "not_object", "wrong_schema", "wrong_version", "missing_field", "bad_type",
            "non_finite", "too_large")
@@ -504,11 +509,16 @@ class _Schema:
     doc: str
 
 
+def _value(e: type[enum.Enum], v: Any) -> Any:
+    """The wire value of enum ``e`` member or value ``v`` (no enum call for a member: speed)."""
+    return v.value if type(v) is e else e(v).value
+
+
 def _detections_body(m: DetectionsMessage) -> dict:
     f = m.frame
     return {"seq": f.seq, "width": f.width, "height": f.height, "detections": [
         {"name": d.name, "u": d.u, "v": d.v, "bottom": d.bottom, "bbox": [int(x) for x in d.bbox],
-         "area": d.area, "visibility": Visibility(d.visibility).value} for d in f.detections]}
+         "area": d.area, "visibility": _value(Visibility, d.visibility)} for d in f.detections]}
 
 
 def _detections_msg(b, robot_id, stamp, sent):
@@ -526,8 +536,8 @@ def _tracks_body(m: TracksMessage) -> dict:
     tracks = []
     for t in f.tracks:
         d = {k: getattr(t, k) for k in _TRACK_FIELDS}
-        d["status"] = TrackStatus(t.status).value
-        d["visibility"] = Visibility(t.visibility).value
+        d["status"] = _value(TrackStatus, t.status)
+        d["visibility"] = _value(Visibility, t.visibility)
         tracks.append(d)
     return {"seq": f.seq, "width": f.width, "height": f.height, "tracks": tracks}
 
@@ -676,12 +686,30 @@ def to_dict(msg: Any, *, sent: float | None = None, robot_id: str | None = None)
             "sent": float(sent), "units": s.units, **s.to_body(msg)}
 
 
+def _fast_dumps(obj: dict) -> bytes | None:
+    """``obj`` as compact JSON by orjson when that gives what the stdlib path would (the same JSON
+    values; a few small floats spelled without an exponent, 0.00001 for 1e-05), else None. orjson
+    writes NaN and infinities as null, so any ``null`` in its output (a NaN, or a legitimate
+    None) sends the object to the stdlib path, which refuses NaN; so do non-ASCII text (the stdlib
+    escapes it) and anything orjson refuses (integers beyond 64 bits)."""
+    if _orjson is None:
+        return None
+    try:
+        out = _orjson.dumps(obj)
+    except (TypeError, ValueError):  # orjson.JSONEncodeError is a TypeError
+        return None
+    return out if b"null" not in out and out.isascii() else None
+
+
 def encode(msg: Any, *, sent: float | None = None, robot_id: str | None = None) -> bytes:
     """UTF-8 JSON bytes of a message dataclass (see :func:`to_dict`). A non-finite number raises
     :class:`WireError` ``non_finite``: NaN is not JSON and no subscriber should have to guess."""
+    obj = to_dict(msg, sent=sent, robot_id=robot_id)
+    fast = _fast_dumps(obj)
+    if fast is not None:
+        return fast
     try:
-        return json.dumps(to_dict(msg, sent=sent, robot_id=robot_id), allow_nan=False,
-                          separators=(",", ":")).encode("utf-8")
+        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode("utf-8")
     except ValueError as exc:
         if "Out of range float" in str(exc):
             raise WireError("non_finite", "a number is NaN or infinite") from None
