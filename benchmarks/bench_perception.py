@@ -1,6 +1,8 @@
 """Detection + tracking per frame at 320x240 and 640x480 on one core (targets: p99 <= 2 ms and
-<= 5 ms), on drawn frames holding all seven objects moving smoothly over a noisy carpet; and the
-tracker's accuracy gain at 3 px detection noise with 10 % of frames dropped.
+<= 5 ms), on drawn frames holding all seven objects moving smoothly over a noisy carpet, wall and
+CPU time, with the detector and tracker of before side by side (same run, same frames); garbage
+collections during the timed loop; and the tracker's accuracy gain at 3 px detection noise with
+10 % of frames dropped.
 
 Run: .venv/bin/python benchmarks/bench_perception.py   (writes out/bench/perception.json)"""
 from __future__ import annotations
@@ -10,6 +12,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, numpy's BLAS included
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import gc
 import math
 import sys
 import time
@@ -21,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import cv2
 import numpy as np
 
+from _perception_before import PerClassRegionsDetector
 from _util import stats, table, write
 from perception.detection import ColorDetector, perturb
 from perception.pipeline import Perception
@@ -59,32 +63,69 @@ def scene(w: int, h: int, t: float, rng: np.random.Generator) -> np.ndarray:
     return img
 
 
+class _Collections:
+    """Counts the garbage collector's runs (and their longest pause, ms) while active: the p99
+    question is whether a collection lands inside a frame."""
+
+    def __init__(self):
+        self.runs, self.max_ms, self._t0 = 0, 0.0, 0
+
+    def __call__(self, phase, _info):
+        if phase == "start":
+            self._t0 = time.perf_counter_ns()
+        else:
+            self.runs += 1
+            self.max_ms = max(self.max_ms, (time.perf_counter_ns() - self._t0) / 1e6)
+
+    def __enter__(self):
+        gc.callbacks.append(self)
+        return self
+
+    def __exit__(self, *exc):
+        gc.callbacks.remove(self)
+
+
+def _timed(fn, *args):
+    """(result, wall ms, this thread's CPU ms) of one call."""
+    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+    out = fn(*args)
+    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
+    return out, (w1 - w0) / 1e6, (c1 - c0) / 1e6
+
+
 def time_resolution(w: int, h: int) -> dict:
+    """Per frame, interleaved so the machine's load hits both alike: the pipeline as shipped
+    (detect + lean track, wall and CPU time), and side by side the detector and tracker of
+    before (:mod:`_perception_before`, ``ObjectTracker(lean=False)``) against the new ones."""
     rng = np.random.default_rng(1)
     frames = [scene(w, h, k / 30.0, rng) for k in range(60)]  # drawing is not what we time
     colors = _default_colors()
+    counts = {n: c.max_count for n, c in colors.items()}
     perception = Perception(colors, Intrinsics.from_hfov(w, h, 60.0))
-    detector = ColorDetector(colors)
-    total, detect, track = [], [], []
+    detector, old_detector = ColorDetector(colors), PerClassRegionsDetector(colors)
+    lean, plain = ObjectTracker(max_counts=counts), ObjectTracker(max_counts=counts, lean=False)
+    t = {k: [] for k in ("total", "total_cpu", "detect", "detect_cpu", "detect_before", "detect_before_cpu",
+                         "track", "track_cpu", "track_before", "track_before_cpu")}
     n_det = n_trk = 0
-    for k in range(FRAMES):
-        img = frames[k % len(frames)]
-        t0 = time.perf_counter()
-        dets, tracks = perception.process(Frame(img, k / 30.0, k))
-        total.append((time.perf_counter() - t0) * 1e3)
-        n_det += len(dets.detections)
-        n_trk += len(tracks.tracks)
-        t0 = time.perf_counter()
-        detector.detect(img, k / 30.0, k)
-        detect.append((time.perf_counter() - t0) * 1e3)
-    tracker = ObjectTracker(max_counts={n: c.max_count for n, c in colors.items()})
-    dframes = [detector.detect(frames[k % len(frames)], k / 30.0, k) for k in range(FRAMES)]
-    for f in dframes:
-        t0 = time.perf_counter()
-        tracker.update(f)
-        track.append((time.perf_counter() - t0) * 1e3)
-    return {"total_ms": stats(total[30:]), "detect_ms": stats(detect[30:]), "track_ms": stats(track[30:]),
-            "detections_per_frame": n_det / FRAMES, "tracks_per_frame": n_trk / FRAMES,
+    with _Collections() as collections:
+        for k in range(FRAMES):
+            img = frames[k % len(frames)]
+            (dets, tracks), wall, cpu = _timed(perception.process, Frame(img, k / 30.0, k))
+            t["total"].append(wall)
+            t["total_cpu"].append(cpu)
+            n_det += len(dets.detections)
+            n_trk += len(tracks.tracks)
+            for key, det in (("detect", detector), ("detect_before", old_detector)):
+                df, wall, cpu = _timed(det.detect, img, k / 30.0, k)
+                t[key].append(wall)
+                t[key + "_cpu"].append(cpu)
+            for key, tracker in (("track", lean), ("track_before", plain)):
+                _, wall, cpu = _timed(tracker.update, df)
+                t[key].append(wall)
+                t[key + "_cpu"].append(cpu)
+    out = {f"{k}_ms": stats(v[30:]) for k, v in t.items()}
+    return {**out, "detections_per_frame": n_det / FRAMES, "tracks_per_frame": n_trk / FRAMES,
+            "gc_collections": collections.runs, "gc_max_pause_ms": collections.max_ms,
             "target_p99_ms": TARGETS_MS[(w, h)]}
 
 
@@ -115,9 +156,10 @@ def main() -> int:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     except (AttributeError, OSError):
         pass
-    # p99 on a shared machine mostly measures the other processes: keep the load with the figures
+    # p99 on a shared machine mostly measures the other processes: keep the load with the figures,
+    # and the CPU time of this thread beside the wall time
     figures = {"cv2_threads": cv2.getNumThreads(), "frames": FRAMES, "loadavg_1min_before": os.getloadavg()[0]}
-    rows = []
+    rows, side = [], []
     ok = True
     for w, h in TARGETS_MS:
         r = time_resolution(w, h)
@@ -125,10 +167,18 @@ def main() -> int:
         passed = r["total_ms"]["p99"] <= r["target_p99_ms"]
         ok &= passed
         rows.append((f"{w}x{h}", f"{r['detect_ms']['median']:.3f}", f"{r['track_ms']['median']:.3f}",
-                     f"{r['total_ms']['median']:.3f}", f"{r['total_ms']['p99']:.3f}", f"{r['target_p99_ms']:.1f}",
-                     f"{r['detections_per_frame']:.1f}", "yes" if passed else "NO"))
-    print(table(rows, ("frame", "detect p50 ms", "track p50 ms", "total p50 ms", "total p99 ms", "target p99",
-                       "dets/frame", "met")))
+                     f"{r['total_ms']['median']:.3f}", f"{r['total_ms']['p99']:.3f}",
+                     f"{r['total_cpu_ms']['median']:.3f}", f"{r['total_cpu_ms']['p99']:.3f}", f"{r['target_p99_ms']:.1f}",
+                     f"{r['detections_per_frame']:.1f}", str(r["gc_collections"]), "yes" if passed else "NO"))
+        for part in ("detect", "track"):
+            before, after = r[f"{part}_before_cpu_ms"], r[f"{part}_cpu_ms"]
+            side.append((f"{w}x{h}", part, f"{before['median']:.3f}", f"{after['median']:.3f}",
+                         f"{before['p99']:.3f}", f"{after['p99']:.3f}", f"{before['median'] / after['median']:.2f}x"))
+    print(table(rows, ("frame", "detect p50 ms", "track p50 ms", "total p50 ms", "total p99 ms", "cpu p50 ms",
+                       "cpu p99 ms", "target p99", "dets/frame", "gc runs", "met")))
+    print("\nbefore (session 1: an inRange per class per region, filterpy's generic predict/update) and after, "
+          "CPU ms of this thread, same frames, interleaved:")
+    print(table(side, ("frame", "part", "before p50", "after p50", "before p99", "after p99", "speed-up p50")))
     g = tracking_gain()
     figures["tracking_gain"] = g
     print(f"\ntracking at 3 px noise, 10 % drops: raw RMS {g['raw_rms_px']:.2f} px, tracks {g['track_rms_px']:.2f} px, "
