@@ -13,6 +13,13 @@ Measured per tracks message, both on time.time() of the same machine:
 
 Targets (issue 3): capture -> arrival p50 <= 1.5 ms, p99 <= 5 ms.
 
+On a shared machine those wall-clock figures mostly measure the other processes, so the script
+also times, in this process and on frames rendered by the same simulation (the observer turning
+so the objects move), the sim process's work from a frame to its tracks payload (detect + track +
+encode), as CPU time of this thread and wall time, for the pipeline of before (session 1: an
+inRange per class per region, filterpy's generic filter, the stdlib JSON encoder) and the one
+shipped, interleaved frame by frame.
+
     .venv/bin/python benchmarks/bench_sim_perception.py [--seconds 20] [--camera rendered|geometric]
 """
 from __future__ import annotations
@@ -43,11 +50,70 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def side_by_side(n_frames: int) -> dict:
+    """CPU and wall ms from a rendered frame to its encoded tracks payload, before and after."""
+    import json
+    import time
+
+    import cv2
+    import numpy as np
+
+    from _perception_before import PerClassRegionsDetector
+    from perception.pipeline import Perception
+    from perception.tracking import ObjectTracker
+    from robot import wire
+    from robot.config import load_config
+    from robot.kinematics import Twist
+    from sim_backend.sim_camera import RenderedCamera
+    from sim_backend.world import World
+
+    cv2.setNumThreads(1)
+    cfg = load_config()
+    world = World()
+    try:
+        camera = RenderedCamera(world, "observer", cfg.intrinsics(), cfg.mount())
+        world.set_robot_twist("observer", Twist(0.0, 0.0, 0.6))  # turning: objects sweep the image
+        frames = []
+        for _ in range(n_frames):
+            world.step(8)
+            frames.append(camera.capture())
+    finally:
+        world.close()
+    colors = cfg.perception.colors
+    after = Perception.from_config(cfg)
+    old_detector = PerClassRegionsDetector(colors)
+    old_tracker = ObjectTracker(max_counts={n: c.max_count for n, c in colors.items()}, lean=False)
+
+    def new(frame):
+        _, tracks = after.process(frame)
+        return wire.encode(wire.TracksMessage(tracks), robot_id="observer")
+
+    def old(frame):
+        tracks = old_tracker.update(old_detector.detect(frame.image, frame.stamp, frame.seq))
+        return json.dumps(wire.to_dict(wire.TracksMessage(tracks), robot_id="observer"), allow_nan=False,
+                          separators=(",", ":")).encode("utf-8")
+
+    t = {k: [] for k in ("before_cpu", "before_wall", "after_cpu", "after_wall")}
+    n_tracks = 0
+    for frame in frames:
+        for key, fn in (("after", new), ("before", old)):
+            w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+            payload = fn(frame)
+            c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
+            t[f"{key}_cpu"].append((c1 - c0) / 1e6)
+            t[f"{key}_wall"].append((w1 - w0) / 1e6)
+        n_tracks += payload.count(b'"track_id"')
+    return {"frames": len(frames), "tracks_per_frame": n_tracks / max(len(frames), 1),
+            "load_average": os.getloadavg()[0], **{f"{k}_ms": stats(v[10:]) for k, v in t.items()}}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="how long the sim publishes (wall s, default 20)")
     ap.add_argument("--camera", choices=("rendered", "geometric"), default="rendered")
+    ap.add_argument("--frames", type=int, default=150, help="rendered frames for the in-process side by side (default 150)")
     a = ap.parse_args()
+    side = side_by_side(a.frames) if a.frames > 0 else None
     ep = f"tcp/127.0.0.1:{free_port()}"
     load_before = os.getloadavg()[0]
     capture_ms, wire_ms, process_ms, seqs = [], [], [], []
@@ -88,13 +154,23 @@ def main() -> int:
     print(table(rows, ("measure", "p50", "p99", "max", "target", "met")))
     print(f"received {len(seqs)} of {published} ({100.0 * len(seqs) / max(published, 1):.1f} %), in order: {in_order}, "
           f"drops: {drops or 'none'}")
+    if side is not None:
+        print(f"\nin this process, {side['frames']} rendered frames, frame -> tracks payload (detect + track + encode), "
+              f"load average {side['load_average']:.1f}:")
+        rows = []
+        for what in ("cpu", "wall"):
+            b, n = side[f"before_{what}_ms"], side[f"after_{what}_ms"]
+            rows.append((f"{what} ms", f"{b['median']:.3f}", f"{n['median']:.3f}", f"{b['p99']:.3f}", f"{n['p99']:.3f}",
+                         f"{b['median'] / n['median']:.2f}x"))
+        print(table(rows, ("measure", "before p50", "after p50", "before p99", "after p99", "speed-up p50")))
     path = write(f"sim_perception_{a.camera}", {
         "camera": a.camera, "seconds": a.seconds, "published": published, "received": len(seqs),
         "in_order": in_order, "sim_time_s": report["sim_time_s"], "wall_s": report["wall_s"], "realtime_factor": rtf,
         "load_average": [load_before, os.getloadavg()[0]], "cores": os.cpu_count(),
         "drops": {f"{k}:{r}": c for (k, r), c in drops.items()},
         "capture_to_arrival_ms": cs, "publish_to_arrival_ms": ws, "capture_to_publish_ms": ps,
-        "targets": {"capture_to_arrival_p50_ms": P50_MS, "capture_to_arrival_p99_ms": P99_MS}, "met": met})
+        "targets": {"capture_to_arrival_p50_ms": P50_MS, "capture_to_arrival_p99_ms": P99_MS}, "met": met,
+        "frame_to_payload_in_process": side})
     print(f"wrote {path}")
     return 0
 
