@@ -14,11 +14,14 @@ API for the scenario runner: ``SmoothController(task).command(world_state, robot
 """
 from __future__ import annotations
 
+import logging
 import math
 
 from inference.policies import LearnedController  # noqa: F401  (re-export: one import for both)
 from robot.field import BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL
 from robot.kinematics import Twist
+
+log = logging.getLogger(__name__)
 
 TASK_TARGETS = {"GoToBall": None, "GoToYellow": YELLOW_GOAL, "GoToBlue": BLUE_GOAL,
                 "ShootYellow": YELLOW_GOAL, "ShootBlue": BLUE_GOAL,
@@ -70,8 +73,54 @@ def _clamp(x: float, lim: float) -> float:
     return max(-lim, min(lim, x))
 
 
+def _unit(x: float, y: float) -> tuple[float, float]:
+    n = math.hypot(x, y)
+    return (x / n, y / n) if n > 1e-9 else (1.0, 0.0)
+
+
+def segment_distance(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Distance (m) from point ``c`` to the segment a-b (field frame)."""
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
+    L2 = dx * dx + dy * dy
+    t = 0.0 if L2 < 1e-12 else max(0.0, min(1.0, ((c[0] - ax) * dx + (c[1] - ay) * dy) / L2))
+    return math.hypot(c[0] - ax - t * dx, c[1] - ay - t * dy)
+
+
+CONTACT = 0.32  # m: robot centre to ball centre while pushing (robot + ball radius + 1 cm)
+EDGE_MARGIN = 0.205  # m: a robot centre may come this close to a wall (its radius + 5 mm) while pushing
+ROBOT_CLEAR = 0.45  # m: robot centre to a teammate's (or another robot's) centre, kept while driving
+BALL_CLEAR = 0.36  # m: ball centre to a teammate's centre along the ball's path (radii + 5 cm)
+AT_TEAMMATE = 0.39  # m: ball centre to the receiving teammate's centre at which a pass has arrived
+STUCK_NEAR = CONTACT + 0.08  # m: robot centre within this of the ball's is touching it ...
+STUCK_TIME = 3.0  # s: ... and this long working on it without the ball moving STUCK_MOVE is stuck
+STUCK_MOVE = 0.15  # m
+ORBIT = 0.55  # m: radius of the circle round the ball on the way behind it
+BACKOFF_TIME = 1.2  # s: how long a stuck robot backs away before it plans a new line
+#: Intermediate ball places tried when no straight push to the target is possible (field frame m):
+#: the open field away from the walls.
+_WAYPOINTS = tuple((x * 0.3, y * 0.3) for x in range(-8, 9) for y in range(-5, 6))
+
+
+def _orbit_radius(behind: float, dphi: float) -> float:
+    """Radius (m) of the path round the ball with ``dphi`` rad still to go to the point
+    ``behind`` m behind it: :data:`ORBIT` far round, spiralling in to ``behind`` (so that a point
+    moved in by a wall is reached without pressing into the wall)."""
+    return behind + (ORBIT - behind) * min(1.0, abs(dphi) / 1.2)
+
+
 class SmoothController:
-    """A smooth controller for one task (a module name of :data:`TASK_TARGETS`)."""
+    """A smooth controller for one task (a module name of :data:`TASK_TARGETS`).
+
+    Shoot and pass: the ball is pushed along a straight line to an aim point: the target itself
+    (a point inside the goal mouth, or the teammate) when that line is *feasible* (the robot's
+    pushing place behind the ball is clear of the walls and of teammates, and neither the ball's nor
+    the robot's path crosses a teammate), otherwise an intermediate place in the open field from
+    which the target is feasible (a ball near a wall is first rolled off it, a teammate in the way
+    is passed round). The robot drives round the ball and teammates (tangent detour points) to a
+    point behind the ball on that line, then pushes, steering back onto the line continuously. If
+    the ball does not move for :data:`STUCK_TIME` s while the robot works on it, the robot backs
+    off and plans another line (the last one is not used again for a while)."""
 
     def __init__(self, task: str, speed_scale: float = 1.0):
         if task not in TASK_TARGETS:
@@ -85,14 +134,133 @@ class SmoothController:
         self._last: tuple[float, float, float] = (0.0, 0.0, 0.0)  # field-frame vx, vy, wz
         self._time: float | None = None
         self.pushing = False
+        self.mode = "approach"  # "approach" | "push" | "backoff"
+        self._waypoint: tuple[float, float] | None = None
+        self._banned: list[tuple[tuple[float, float] | None, float]] = []  # (aim or None = direct, until s)
+        self._replan_at = -1.0
+        self._ref_ball: tuple[float, float] | None = None
+        self._near_time = 0.0
+        self._backoff_until = -1.0
+        self._sides: dict[int, float] = {}
+        self._orbit: float | None = None
+        self._orbit_since = 0.0
+        self._orbit_flips = 0
 
+    # --- the task's geometry -------------------------------------------------------------
     def _target(self, ws) -> tuple[float, float]:
         name = TASK_TARGETS[self.task]
         if name in (YELLOW_GOAL, BLUE_GOAL):
             return ws.field.goal_of(name)
         return ws.teammates[name]
 
-    def _desired(self, ws, pose) -> tuple[float, float, float]:
+    def _obstacles(self, ws, robot_name: str) -> list[tuple[float, float]]:
+        """Centres (m) of everything round the robot must not drive through: teammates (the pass
+        receiver too) and the other robots on the field."""
+        hl, hw = ws.field.length / 2.0, ws.field.width / 2.0
+        obs = list(ws.teammates.values())
+        obs += [(p.x, p.y) for n, p in ws.robots.items() if n != robot_name and abs(p.x) < hl + 0.3 and abs(p.y) < hw + 0.3]
+        return obs
+
+    def _finals(self, ws) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """(aim point, end of the ball's path) pairs for the task, preferred first."""
+        tx, ty = self._target(ws)
+        name = TASK_TARGETS[self.task]
+        if name in (YELLOW_GOAL, BLUE_GOAL):
+            sx = 1.0 if tx > 0 else -1.0
+            return [((tx + sx * 0.2, y), (tx + sx * 0.2, y)) for y in (0.0, 0.3, -0.3)]
+        return [((tx, ty), (tx, ty))]
+
+    def _feasible(self, ws, ball, aim, obstacles, receiver) -> bool:
+        """Whether the ball at ``ball`` can be pushed straight at ``aim`` (see the class doc)."""
+        ux, uy = _unit(aim[0] - ball[0], aim[1] - ball[1])
+        contact = (ball[0] - CONTACT * ux, ball[1] - CONTACT * uy)
+        if not reachable(ws.field, contact[0], contact[1], EDGE_MARGIN):
+            return False
+        end = aim
+        if receiver is not None and aim == receiver:  # the pass ends when the ball arrives
+            d = math.hypot(aim[0] - ball[0], aim[1] - ball[1])
+            end = (ball[0] + max(0.0, d - AT_TEAMMATE) * ux, ball[1] + max(0.0, d - AT_TEAMMATE) * uy)
+        robot_end = (end[0] - CONTACT * ux, end[1] - CONTACT * uy)
+        for c in obstacles:
+            if receiver is None or c != receiver:
+                if segment_distance(c, ball, end) < BALL_CLEAR:
+                    return False
+            if segment_distance(c, contact, robot_end) < ROBOT_CLEAR - 0.03:
+                return False
+        return True
+
+    def _banned_now(self, aim, now: float) -> bool:
+        return any(a == aim and until > now for a, until in self._banned)
+
+    def _aim(self, ws, ball, obstacles, receiver) -> tuple[float, float]:
+        """Where to push the ball now (field m): a feasible final aim, else an intermediate place."""
+        now = ws.time
+        if not self._banned_now(None, now):
+            for aim, _ in self._finals(ws):
+                if self._feasible(ws, ball, aim, obstacles, receiver):
+                    self._waypoint = None
+                    return aim
+        w = self._waypoint
+        if w is not None and math.hypot(w[0] - ball[0], w[1] - ball[1]) > 0.3 and now < self._replan_at + 4.0 \
+                and self._feasible(ws, ball, w, obstacles, None) and not self._banned_now(w, now):
+            return w
+        if now >= self._replan_at + 0.5 or w is None:
+            self._replan_at = now
+            self._waypoint = self._plan_waypoint(ws, ball, obstacles, receiver, now)
+        if self._waypoint is not None:
+            return self._waypoint
+        tx, ty = self._target(ws)
+        ux, uy = push_direction(ws.field, ball, (tx, ty))  # nothing feasible: least-turned reachable line
+        return ball[0] + ux, ball[1] + uy
+
+    def _plan_waypoint(self, ws, ball, obstacles, receiver, now):
+        finals = self._finals(ws)
+        best, best_cost = None, math.inf
+        for w in _WAYPOINTS:
+            d1 = math.hypot(w[0] - ball[0], w[1] - ball[1])
+            if d1 < 0.5 or self._banned_now(w, now):
+                continue
+            if any(math.hypot(w[0] - c[0], w[1] - c[1]) < ROBOT_CLEAR + CONTACT for c in obstacles):
+                continue
+            for aim, _ in finals:
+                d2 = math.hypot(aim[0] - w[0], aim[1] - w[1])
+                turn = abs(_wrap(math.atan2(aim[1] - w[1], aim[0] - w[0]) - math.atan2(w[1] - ball[1], w[0] - ball[0])))
+                cost = d1 + d2 + 0.8 * turn  # the robot walks round the ball at the turn
+                if cost < best_cost and self._feasible(ws, w, aim, obstacles, receiver) \
+                        and self._feasible(ws, ball, w, obstacles, None):
+                    best, best_cost = w, cost
+                    break
+        return best
+
+    # --- the robot's path ----------------------------------------------------------------------
+    def _via(self, ws, pose, goal, circles) -> tuple[float, float]:
+        """The next point to drive to on the way to ``goal``: ``goal`` itself, or a detour point
+        beside the first circle (centre, radius) that the straight path crosses."""
+        p = (pose.x, pose.y)
+        lx, ly = _unit(goal[0] - p[0], goal[1] - p[1])
+        nx, ny = -ly, lx
+        first, first_t = None, math.inf
+        for i, (c, r) in enumerate(circles):
+            if segment_distance(c, p, goal) < r:
+                t = (c[0] - p[0]) * lx + (c[1] - p[1]) * ly
+                if t > -r and t < first_t:
+                    first, first_t = i, t
+        if first is None:
+            return goal
+        (cx, cy), r = circles[first]
+        off = (cx - p[0]) * nx + (cy - p[1]) * ny  # > 0: the circle is left of the path
+        side = self._sides.get(first, -1.0 if off > 0 else 1.0)
+        if abs(off) > 0.12:
+            side = -1.0 if off > 0 else 1.0  # pass on the side the path already favours
+        for s in (side, -side):
+            vx, vy = cx + s * (r + 0.12) * nx, cy + s * (r + 0.12) * ny
+            if reachable(ws.field, vx, vy):
+                self._sides[first] = s
+                # ahead a little, so the detour curves round the circle rather than stopping beside it
+                return vx + 0.25 * lx, vy + 0.25 * ly
+        return goal
+
+    def _desired(self, ws, pose, robot_name: str = "") -> tuple[float, float, float]:
         """Field-frame (vx, vy) m/s and the wanted heading (rad)."""
         bx, by = ws.ball
         vmax = MAX_SPEED * self.speed_scale
@@ -110,45 +278,134 @@ class SmoothController:
             d = math.hypot(dx, dy)
             v = min(vmax, 1.0 * d)
             return v * dx / max(d, 1e-9), v * dy / max(d, 1e-9), math.atan2(ty - pose.y, tx - pose.x)
-        # Shoot / pass: the line from the ball to the target, turned off it when the point behind
-        # the ball would be inside a wall (ball near a wall on the far side): then the ball is
-        # first pushed out along the nearest line whose approach point the robot can reach.
-        ux, uy = push_direction(ws.field, (bx, by), (tx, ty))
+        return self._shoot(ws, pose, robot_name, vmax)
+
+    def _shoot(self, ws, pose, robot_name, vmax):
+        ball = ws.ball
+        bx, by = ball
+        now = ws.time
+        obstacles = self._obstacles(ws, robot_name)
+        name = TASK_TARGETS[self.task]
+        receiver = ws.teammates[name] if name in ws.teammates else None
+        face_ball = math.atan2(by - pose.y, bx - pose.x)
+        dist = math.hypot(bx - pose.x, by - pose.y)
+        # Stuck watch: time in touch with the ball (or pushing it) since it last moved STUCK_MOVE.
+        if self._ref_ball is None or math.hypot(bx - self._ref_ball[0], by - self._ref_ball[1]) > STUCK_MOVE:
+            self._ref_ball, self._near_time = ball, 0.0
+        elif (dist < STUCK_NEAR or self.pushing) and self._time is not None:
+            self._near_time += max(0.0, now - self._time)
+        if self.mode != "backoff" and self._near_time > STUCK_TIME:
+            log.debug("%s: ball stuck at (%.2f, %.2f) for %.1f s: backing off", self.task, bx, by, self._near_time)
+            # Not that line again for a while: an intermediate place for 15 s, the target for 5 s.
+            self._banned.append((self._waypoint, now + (15.0 if self._waypoint is not None else 5.0)))
+            self._waypoint, self.mode, self.pushing = None, "backoff", False
+            self._backoff_until, self._near_time = now + BACKOFF_TIME, 0.0
+        if self.mode == "backoff":
+            if now < self._backoff_until:
+                ax, ay = _unit(pose.x - bx, pose.y - by)
+                cx, cy = _unit(-pose.x, -pose.y)
+                vx, vy = _unit(ax + 0.6 * cx, ay + 0.6 * cy)
+                return 0.6 * vmax * vx, 0.6 * vmax * vy, face_ball
+            self.mode = "approach"
+        aim = self._last_aim = self._aim(ws, ball, obstacles, receiver)
+        ux, uy = _unit(aim[0] - bx, aim[1] - by)
         nx, ny = -uy, ux
         rx, ry = pose.x - bx, pose.y - by
         along, lateral = rx * ux + ry * uy, rx * nx + ry * ny
-        face_ball = math.atan2(by - pose.y, bx - pose.x)
-        if self.pushing:
-            if along > -0.15 or abs(lateral) > 0.18:
-                self.pushing = False  # lost the ball off the line: go round again
-        elif along < -(BEHIND - 0.08) and abs(lateral) < 0.06 and abs(_wrap(pose.heading - math.atan2(uy, ux))) < 0.25:
+        if self.pushing and (along > -0.15 or abs(lateral) > 0.18 or dist > 0.9):
+            self.pushing = False  # lost the ball off the line: go round again
+        elif not self.pushing and -0.5 < along < -(CONTACT - 0.01) and abs(lateral) < 0.06 \
+                and abs(_wrap(pose.heading - math.atan2(uy, ux))) < 0.25:
             self.pushing = True
+        self.mode = "push" if self.pushing else "approach"
+        if self.pushing:
+            self._orbit = None
         if self.pushing:
             v = PUSH_SPEED * self.speed_scale
-            corr = -2.0 * lateral  # slide back onto the line while pushing
+            corr = -2.0 * lateral  # slide back onto the line while pushing: the aim is corrected continuously
             return v * ux + corr * nx, v * uy + corr * ny, face_ball
-        # Approach point behind the ball; from in front, a detour point beside the ball first.
-        if along > -0.25:
-            side = 1.0 if lateral >= 0 else -1.0
-            wx, wy = bx - 0.3 * ux + side * 0.5 * nx, by - 0.3 * uy + side * 0.5 * ny
+        # Approach: round the ball on a circle (the side whose arc is clear of walls and teammates)
+        # to the point behind it on the line, sliding round teammates: a curved path that never
+        # runs through the ball first.
+        gx, gy = bx - BEHIND * ux, by - BEHIND * uy
+        k = BEHIND
+        while not reachable(ws.field, gx, gy, EDGE_MARGIN) and k > CONTACT + 0.02:
+            k -= 0.02  # a wall behind the ball: stand in closer
+            gx, gy = bx - k * ux, by - k * uy
+        phi = math.atan2(ry, rx)
+        dphi = _wrap(math.atan2(-uy, -ux) - phi)
+        if abs(dphi) < 0.45 or dist < CONTACT - 0.02:
+            dx, dy = gx - pose.x, gy - pose.y  # inside the sector behind the ball: straight in
+            d = math.hypot(dx, dy)
+            v = min(vmax, 1.5 * d + 0.05)
+            vx, vy = v * dx / max(d, 1e-9), v * dy / max(d, 1e-9)
         else:
-            wx, wy = bx - BEHIND * ux, by - BEHIND * uy
-        hl, hw = ws.field.length / 2.0 - WALL_MARGIN, ws.field.width / 2.0 - WALL_MARGIN
-        wx, wy = _clamp(wx, hl), _clamp(wy, hw)  # never aim into a wall
-        dx, dy = wx - pose.x, wy - pose.y
-        d = math.hypot(dx, dy)
-        v = min(vmax, 1.5 * d + 0.05)
-        return v * dx / max(d, 1e-9), v * dy / max(d, 1e-9), face_ball
+            sgn = self._orbit_side(ws, ball, phi, dphi, obstacles, k)
+            tx_, ty_ = -sgn * math.sin(phi), sgn * math.cos(phi)
+            radial = 3.0 * (_orbit_radius(k, dphi) - dist)
+            ex, ey = _unit(tx_ + radial * math.cos(phi), ty_ + radial * math.sin(phi))
+            vx, vy = vmax * ex, vmax * ey
+        vx, vy = self._slide_round(pose, vx, vy, obstacles)
+        return vx, vy, face_ball
+
+    def _orbit_side(self, ws, ball, phi, dphi, obstacles, k: float) -> float:
+        """+1 (counter-clockwise) or -1: the way round the ball to go. The shorter way unless its
+        arc runs into a wall or a teammate; kept once chosen unless it becomes blocked."""
+        def blocked(sgn: float) -> int:
+            span = dphi if sgn * dphi > 0 else dphi - sgn * 2.0 * math.pi
+            n = 0
+            for i in range(1, 9):
+                if abs(span) * (1.0 - i / 8.0) < 0.45:
+                    break  # the sector behind the ball is entered straight, not on the circle
+                a, r = phi + span * i / 8.0, _orbit_radius(k, span * (1.0 - i / 8.0))
+                px, py = ball[0] + r * math.cos(a), ball[1] + r * math.sin(a)
+                if not reachable(ws.field, px, py, EDGE_MARGIN) or \
+                        any(math.hypot(px - c[0], py - c[1]) < ROBOT_CLEAR for c in obstacles):
+                    n += 1
+            return n
+
+        short = 1.0 if dphi > 0 else -1.0
+        if self._orbit is None:
+            b_short, b_long = blocked(short), blocked(-short)
+            self._orbit = short if b_short <= b_long else -short
+            self._orbit_since, self._orbit_flips = ws.time, 0
+        elif ws.time - self._orbit_since > 1.5 and self._orbit_flips < 2 \
+                and blocked(self._orbit) >= blocked(-self._orbit) + 2:
+            self._orbit, self._orbit_since = -self._orbit, ws.time  # this way is walled off: turn round
+            self._orbit_flips += 1
+        return self._orbit
+
+    @staticmethod
+    def _slide_round(pose, vx, vy, obstacles) -> tuple[float, float]:
+        """The velocity with its part toward a close teammate (or robot) taken out and turned
+        along it, so the robot slides round instead of pressing into it."""
+        for cx, cy in obstacles:
+            ox, oy = cx - pose.x, cy - pose.y
+            d = math.hypot(ox, oy)
+            if d > ROBOT_CLEAR + 0.1 or d < 1e-6:
+                continue
+            ox, oy = ox / d, oy / d
+            toward = vx * ox + vy * oy
+            if toward > 0:
+                speed = math.hypot(vx, vy)
+                tx_, ty_ = vx - toward * ox, vy - toward * oy  # the tangential part
+                tn = math.hypot(tx_, ty_)
+                if tn < 1e-6:
+                    tx_, ty_, tn = -oy, ox, 1.0
+                vx, vy = speed * tx_ / tn, speed * ty_ / tn
+        return vx, vy
 
     def command(self, world_state, robot_name: str) -> Twist:
         """The robot-frame twist for ``robot_name`` now (acceleration-limited since the last call,
         using ``world_state.time`` s)."""
         pose = world_state.robots[robot_name]
-        vx, vy, heading = self._desired(world_state, pose)
+        if self._time is not None and world_state.time < self._time:
+            self.reset()  # a new trial: start from rest with a fresh plan
+        vx, vy, heading = self._desired(world_state, pose, robot_name)
         wz = _clamp(3.0 * _wrap(heading - pose.heading), MAX_TURN * self.speed_scale)
         dt = 0.0 if self._time is None else max(0.0, world_state.time - self._time)
-        if self._time is None or world_state.time < self._time:
-            dt = 1.0 / 30.0  # first call (or a new trial): start from rest, one frame's worth
+        if self._time is None:
+            dt = 1.0 / 30.0  # first call: start from rest, one frame's worth
             self._last = (0.0, 0.0, 0.0)
         lvx, lvy, lwz = self._last
         dv = MAX_ACCEL * dt
