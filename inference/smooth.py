@@ -145,6 +145,8 @@ class SmoothController:
         self._orbit: float | None = None
         self._orbit_since = 0.0
         self._orbit_flips = 0
+        self._orbit_goal = 0.0
+        self._robot_ref: tuple[float, float, float] | None = None
 
     # --- the task's geometry -------------------------------------------------------------
     def _target(self, ws) -> tuple[float, float]:
@@ -341,12 +343,29 @@ class SmoothController:
             vx, vy = v * dx / max(d, 1e-9), v * dy / max(d, 1e-9)
         else:
             sgn = self._orbit_side(ws, ball, phi, dphi, obstacles, k)
+            if self._stalled(ws, pose):
+                # Going round this way gets nowhere (a teammate and the ball close together): the
+                # other way, and not through the intermediate place in use for a while.
+                self._orbit, self._orbit_since, self._orbit_flips = -sgn, ws.time, 2
+                if self._waypoint is not None:
+                    self._banned.append((self._waypoint, ws.time + 10.0))
+                sgn = -sgn
             tx_, ty_ = -sgn * math.sin(phi), sgn * math.cos(phi)
             radial = 3.0 * (_orbit_radius(k, dphi) - dist)
             ex, ey = _unit(tx_ + radial * math.cos(phi), ty_ + radial * math.sin(phi))
             vx, vy = vmax * ex, vmax * ey
         vx, vy = self._slide_round(pose, vx, vy, obstacles)
         return vx, vy, face_ball
+
+    def _stalled(self, ws, pose) -> bool:
+        """Whether the robot has moved less than 0.15 m in the last 2.5 s while going round."""
+        if self._robot_ref is None or math.hypot(pose.x - self._robot_ref[0], pose.y - self._robot_ref[1]) > 0.15:
+            self._robot_ref = (pose.x, pose.y, ws.time)
+            return False
+        if ws.time - self._robot_ref[2] > 2.5:
+            self._robot_ref = (pose.x, pose.y, ws.time)
+            return True
+        return False
 
     def _orbit_side(self, ws, ball, phi, dphi, obstacles, k: float) -> float:
         """+1 (counter-clockwise) or -1: the way round the ball to go. The shorter way unless its
@@ -365,7 +384,11 @@ class SmoothController:
             return n
 
         short = 1.0 if dphi > 0 else -1.0
+        goal_angle = phi + dphi
+        if self._orbit is not None and abs(_wrap(goal_angle - self._orbit_goal)) > 0.5:
+            self._orbit = None  # the line moved (a new aim): choose the way round afresh
         if self._orbit is None:
+            self._orbit_goal = goal_angle
             b_short, b_long = blocked(short), blocked(-short)
             self._orbit = short if b_short <= b_long else -short
             self._orbit_since, self._orbit_flips = ws.time, 0
