@@ -19,7 +19,9 @@ module's first object is in view, search while it is lost).
    :func:`sim_backend.learning_env.random_layout`), so every reachable policy state is visited
    ("many experiences enough to cover all exploration space", section 4).
 2. **Planning**: count option transitions N(s, a, s', k) and rewards over the *policy* states,
-   then value iteration with the module's discount gives Q and the greedy policy.
+   each one also as its left-right mirror image (orbit_left in a state is orbit_right in the
+   mirrored state, :func:`mirror_maps`), then value iteration with the module's discount gives Q
+   and the greedy policy.
 3. **On-policy refinement** (rounds of the rest, epsilon 0.3, 0.15, 0.1, 0.05, chosen per option):
    epsilon-greedy rollouts of the current policy from random restarts, added to the model,
    re-planned after each round. All these rounds also count transitions between **value
@@ -45,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from inference.modules import ActionSet, ModuleSpec, policy_state, value_state
+from inference.modules import ActionSet, ModuleSpec, decode, policy_state, value_state
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +56,7 @@ EXPLORE_ROLLOUT = 30  # decisions per random rollout
 OPTION_LIMIT = 15  # decisions an action is held at most while the policy state does not change
 REFINE_EPSILONS = (0.3, 0.15, 0.1, 0.05)
 VALUE_EPSILON = 0.3  # rounds at or below this epsilon count the value-state model (all: more successes seen)
+MIRROR = False  # pool each counted option with its mirror image (see mirror_maps)
 VI_TOLERANCE = 1e-6
 VI_MAX_ITERATIONS = 2000
 
@@ -93,12 +96,17 @@ class TransitionModel:
     ``discount ** k`` (a semi-Markov model), and ``r`` is the reward already discounted to the
     option's start."""
 
-    def __init__(self, n_states: int, n_actions: int):
+    def __init__(self, n_states: int, n_actions: int, mirror=None):
         self.n_states, self.n_actions = n_states, n_actions
+        self.mirror = mirror  # (state map, action map, unmirrorable states) from mirror_maps: pool each row with its mirror
         self._rows: list[tuple[int, int, float, int, bool, int]] = []
 
     def add(self, s: int, a: int, r: float, s2: int, terminal: bool, k: int = 1) -> None:
         self._rows.append((s, a, r, s2, terminal, k))
+        if self.mirror is not None:
+            smap, amap, unknown = self.mirror
+            if not unknown[s]:
+                self._rows.append((int(smap[s]), int(amap[a]), r, int(smap[s2]), terminal, k))
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -136,6 +144,69 @@ class TransitionModel:
         return np.where(np.isfinite(qm), qm, np.nan), policy, visits
 
 
+def _mirror_values(var) -> list[int] | None:
+    """The value index of each value of one policy variable seen in a left-right mirror (the
+    robot's image flipped about its vertical centre line), or None when the variable has no mirror
+    (asymmetric bin edges). y rows are unchanged; signed bins i -> n_bins - 1 - i; lost-left <->
+    lost-right; in view, out of sight / undefined and out-unknown stay."""
+    e = np.asarray(var.edges, dtype=np.float64)
+    if var.kind == "y":
+        return list(range(var.n_values))
+    if var.kind == "side":
+        return [0, 2, 1, 3]
+    if not np.allclose(e, -e[::-1], atol=1e-9):
+        return None
+    bins = [var.n_bins - 1 - i for i in range(var.n_bins)]
+    if var.kind == "theta":
+        return bins + [var.n_bins]
+    return bins + [var.n_bins + 1, var.n_bins, var.n_bins + 2]  # azimuth: out-left <-> out-right
+
+
+def mirror_maps(spec: ModuleSpec, actions: ActionSet) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Left-right mirror of the policy states and actions: (state map (P,), action map (A,),
+    states whose mirror is not a counted experience (P,) bool), or None when some variable or
+    action has no mirror.
+
+    Why: the servoed primitives and what the robot sees of ball and target are symmetric about
+    its heading (orbit_left in a state is orbit_right in the mirrored state, with the mirrored
+    outcome), so every counted option is also evidence for its mirror image. Pooling the two
+    doubles the experience per state and keeps the greedy policy from choosing, by sampling
+    noise, opposite turns in mirrored states (the orbit-left/orbit-right dither of the first
+    artifact). The field itself is not mirror-symmetric about the robot (walls, and for the passes
+    the teammates' places), which the policy state does not see either. Not mirrored: states where
+    the module's first object was never seen ("search" then turns left, whose mirror is no action)."""
+    maps = [_mirror_values(v) for v in spec.policy]
+    if any(m is None for m in maps):
+        return None
+    amap = []
+    for i in range(len(actions)):
+        vx, vy, wz = actions.twists[i]
+        want = (vx, -vy, abs(wz) if actions.searches(i) else -wz)
+        match = [j for j in range(len(actions))
+                 if (actions.twists[j][0], actions.twists[j][1],
+                     abs(actions.twists[j][2]) if actions.searches(j) else actions.twists[j][2]) == want
+                 and actions.gain(j) == actions.gain(i) and actions.orbits(j) == actions.orbits(i)
+                 and actions.searches(j) == actions.searches(i)
+                 and (actions.when[j] if actions.when else "") == (actions.when[i] if actions.when else "")]
+        if not match:
+            return None
+        amap.append(match[0])
+    P = spec.n_policy_states
+    values = np.array([decode(spec.policy, s) for s in range(P)], dtype=np.int64).reshape(P, len(spec.policy))
+    mirrored = np.stack([np.asarray(m)[values[:, k]] for k, m in enumerate(maps)], axis=1)
+    radix = np.array([int(np.prod([v.n_values for v in spec.policy[k + 1:]])) for k in range(len(spec.policy))],
+                     dtype=np.int64)
+    smap = mirrored @ radix
+    first = spec.objects[0]
+    unknown = np.zeros(P, dtype=bool)
+    for k, var in enumerate(spec.policy):
+        if var.objects[0] == first and var.kind == "side":
+            unknown |= values[:, k] == 3
+        elif var.objects[0] == first and var.kind == "azimuth":
+            unknown |= values[:, k] == var.n_bins + 2
+    return smap, np.asarray(amap, dtype=np.int64), unknown
+
+
 def evaluate_value_states(counts: np.ndarray, reward: float, discount: float) -> np.ndarray:
     """Policy evaluation on the aggregated on-policy model over value states.
 
@@ -157,11 +228,13 @@ def module_rng(seed: int, name: str) -> np.random.Generator:
 
 
 def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: int | None = None,
-                 progress=None, env_factory=None) -> ModuleResult:
+                 progress=None, env_factory=None, mirror: bool | None = None) -> ModuleResult:
     """Learn one module from ``experience`` decisions (default ``spec.experience``).
 
     ``progress(n)`` is called with the number of new decisions now and then. ``env_factory(spec,
-    actions, rng)`` builds the environment (default :class:`sim_backend.learning_env.LearningEnv`)."""
+    actions, rng)`` builds the environment (default :class:`sim_backend.learning_env.LearningEnv`).
+    ``mirror``: pool every counted option with its left-right mirror image (:func:`mirror_maps`);
+    None: :data:`MIRROR`."""
     if env_factory is None:
         from sim_backend.learning_env import LearningEnv as env_factory
     total = int(experience if experience is not None else spec.experience)
@@ -169,7 +242,8 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
         raise ValueError(f"experience must be at least 100 decisions, got {total}")
     rng = module_rng(seed, spec.name)
     A, S = len(actions), spec.n_states
-    model = TransitionModel(spec.n_policy_states, A)
+    mirror = MIRROR if mirror is None else mirror
+    model = TransitionModel(spec.n_policy_states, A, mirror_maps(spec, actions) if mirror else None)
     counts = np.zeros((S, S + 2), dtype=np.int64)
     t0 = time.perf_counter()
     episodes = 0

@@ -136,7 +136,9 @@ class ActionSet:
     it centred. ``orbit`` (one flag per action, 0/1): the action circles the module's first object
     at the distance it is at: wz += -vy / r, r (m, object centre from the robot centre) from the
     object's image row through the camera model (:func:`object_range`). Out of view: the plain
-    twist."""
+    twist. ``unseen_search`` (vx m/s, vy m/s, wz rad/s, optional): what a search action does while
+    the object has never been seen since the start (no side to turn toward): a twist that drives
+    a small circle, so an object hidden behind a teammate or a goal post comes into view."""
 
     names: tuple[str, ...]
     twists: tuple[tuple[float, float, float], ...]
@@ -146,6 +148,7 @@ class ActionSet:
     when: tuple[str, ...] = ()
     search: tuple[float, ...] = ()
     min_hold: int = 1
+    unseen_search: tuple[float, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)
@@ -175,11 +178,16 @@ class ActionSet:
                   side: int = 0) -> tuple[float, float, float]:
         """The robot-frame (vx, vy, wz) of ``action`` given the module's first object's bearing
         ``azimuth`` (rad, None when out of view), lowest image row ``row`` (px) and, when out of
-        view, the side it was lost on (``side``: +1 left, -1 right, 0 never seen: left)."""
+        view, the side it was lost on (``side``: +1 left, -1 right, 0 never seen: left, or
+        ``unseen_search`` when set)."""
         vx, vy, wz = self.twists[action]
-        if self.searches(action):
-            wz = -abs(wz) if side < 0 else abs(wz)
         seen = azimuth is not None and math.isfinite(azimuth)
+        if self.searches(action):
+            if not seen and side == 0 and self.unseen_search:
+                # Never seen since the start: turning on the spot may never find an object hidden
+                # behind a teammate or a goal post, so this search also drives (a small circle).
+                return tuple(self.unseen_search)
+            wz = -abs(wz) if side < 0 else abs(wz)
         k = self.gain(action)
         if k and seen:
             wz += k * azimuth
@@ -200,6 +208,8 @@ class ActionSet:
             d["search"] = list(self.search)
         if self.min_hold != 1:
             d["min_hold"] = self.min_hold
+        if self.unseen_search:
+            d["unseen_search"] = list(self.unseen_search)
         return d
 
 
@@ -456,7 +466,15 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
     min_hold = a.get("min_hold", 1)
     if isinstance(min_hold, bool) or not isinstance(min_hold, int) or not 1 <= min_hold <= 50:
         raise ModuleSpecError(f"{path}: actions.min_hold: expected decisions in 1..50, got {min_hold!r}")
-    act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when), search_t, min_hold)
+    unseen = a.get("unseen_search", [])
+    try:
+        unseen_t = tuple(float(c) for c in unseen)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{path}: actions.unseen_search: expected [vx, vy, wz] numbers") from None
+    if unseen_t and (len(unseen_t) != 3 or not all(math.isfinite(c) for c in unseen_t)):
+        raise ModuleSpecError(f"{path}: actions.unseen_search: expected one finite [vx, vy, wz] triple")
+    act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when), search_t, min_hold,
+                    unseen_t)
     if when and not (act.allowed(True) and act.allowed(False)):
         raise ModuleSpecError(f"{path}: actions.when: some action must be allowed both in view and out of view")
     return act

@@ -122,7 +122,6 @@ def test_servoed_actions_turn_toward_the_object():
     f = actions.names.index("search")
     assert actions.twist_for(f, None, None, side=1)[2] > 0  # toward the side the object was lost on
     assert actions.twist_for(f, None, None, side=-1)[2] < 0
-    assert actions.twist_for(f, None, None, side=0) == actions.twists[f]
 
 
 @pytest.mark.timeout(10)
@@ -141,3 +140,64 @@ def test_orbit_circles_the_ball_at_the_distance_it_is_at():
     # Masks: searching only while the ball is lost, the servoed primitives only in view.
     assert actions.allowed(False) == (actions.names.index("search"),)
     assert o in actions.allowed(True) and actions.names.index("search") not in actions.allowed(True)
+
+
+@pytest.mark.timeout(10)
+def test_mirror_maps_are_an_involution_that_swaps_the_turns():
+    from inference.learning import mirror_maps
+    from inference.modules import decode, encode
+
+    actions = load_action_set()
+    names = actions.names
+    for spec in load_module_specs():
+        smap, amap, unknown = mirror_maps(spec, actions)
+        assert np.array_equal(smap[smap], np.arange(spec.n_policy_states)), spec.name
+        assert amap[names.index("orbit_left")] == names.index("orbit_right")
+        assert amap[names.index("approach")] == names.index("approach")
+        assert amap[names.index("search")] == names.index("search")
+    spec = spec_by_name(load_module_specs(), "PassToTeammate1")
+    smap, _, unknown = mirror_maps(spec, actions)
+    kinds = [(v.kind, v.objects[0]) for v in spec.policy]
+    theta = kinds.index(("theta", "ball"))
+    side = kinds.index(("side", "teammate1"))
+    values = [0] * len(spec.policy)
+    values[theta], values[side] = 1, 1  # target well right of the ball; or: lost on the left
+    mirrored = decode(spec.policy, int(smap[encode(spec.policy, values)]))
+    n_theta = spec.policy[theta].n_bins
+    assert mirrored[theta] == n_theta - 2 and mirrored[side] == 2  # target well left; lost on the right
+    # A ball never seen has no mirror (searching then turns left, whose mirror is no action).
+    values = [0] * len(spec.policy)
+    values[kinds.index(("side", "ball"))] = 3
+    assert unknown[encode(spec.policy, values)]
+
+
+@pytest.mark.timeout(10)
+def test_mirror_pooling_gives_the_mirrored_state_the_mirrored_action():
+    from inference.learning import mirror_maps
+
+    actions = load_action_set()
+    spec = spec_by_name(load_module_specs(), "GoToBall")  # policy: ball y, ball side
+    maps = mirror_maps(spec, actions)
+    smap = maps[0]
+    left, right = actions.names.index("orbit_left"), actions.names.index("orbit_right")
+    s, goal = 3 * 4 + 0, 5 * 4 + 0  # ball y bin 3 in view; ball y bin 5 in view
+    m = TransitionModel(spec.n_policy_states, len(actions), maps)
+    for _ in range(5):  # experience only of orbiting left in s (paying on arrival) and right doing nothing
+        m.add(s, left, 1.0, goal, True)
+        m.add(s, right, 0.0, s, False)
+    q, policy, _ = m.solve(0.9)
+    assert policy[s] == left
+    assert smap[s] == s  # y and "in view" are their own mirror: both turns now look alike there
+    assert q[s, left] == pytest.approx(q[s, right])
+
+
+@pytest.mark.timeout(10)
+def test_search_for_an_object_never_seen_also_drives():
+    actions = load_action_set()
+    f = actions.names.index("search")
+    if actions.unseen_search:
+        assert actions.twist_for(f, None, None, side=0) == actions.unseen_search
+        vx, vy, wz = actions.unseen_search
+        assert vx > 0 and wz != 0  # a circle, not a spin on the spot
+    assert actions.twist_for(f, 0.1, 120.0, side=0)[2] > 0  # in view: never the unseen search
+    assert actions.twist_for(f, None, None, side=-1)[:2] == actions.twists[f][:2]  # lost on a side: turn on the spot

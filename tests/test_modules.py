@@ -1,6 +1,7 @@
 """Module definitions and state quantisation (pure), and the artifact's refusal of bad input."""
 import json
 import math
+import re
 import shutil
 import zipfile
 
@@ -112,6 +113,19 @@ def test_bad_module_definitions_are_refused_with_the_key(tmp_path):
     p = _write_toml(tmp_path, lambda s: s.replace("y = [62.1, 86.1, 116.1, 151.4, 208.9]", "y = [62.1, 50.0, 116.1]"))
     with pytest.raises(ModuleSpecError, match="ascending"):
         load_module_specs(p)
+
+
+def test_bad_unseen_search_is_refused_with_the_key(tmp_path):
+    from inference.modules import load_action_set
+
+    for bad in ("[0.4, 0.0]", '["fast", 0.0, 1.0]', "[0.4, 0.0, nan]"):
+        def put(src, bad=bad):
+            src = re.sub(r"(?m)^unseen_search = .*\n", "", src)
+            return src.replace("min_hold = 3\n", f"min_hold = 3\nunseen_search = {bad}\n", 1)
+
+        p = _write_toml(tmp_path, put)
+        with pytest.raises(ModuleSpecError, match="actions.unseen_search"):
+            load_action_set(p)
 
 
 def test_an_eighth_module_needs_no_code(tmp_path):
