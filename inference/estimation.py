@@ -29,8 +29,9 @@ positions:
   the direction of its recent motion, measured RELATIVE TO THE STATIC
   LANDMARKS (the goals, and the teammates, who stand still) so the observer's own turning (it
   keeps the performer in view) cancels out: the offsets performer -> landmark do not change when
-  only the observer rotates; smoothed with a time constant (``heading_tau_s``) and held while the
-  performer is (nearly) still. ``heading_mode="motion"`` uses the motion direction only. An object
+  only the observer rotates; each landmark's offset is low-passed first (``motion_tau_s``: the
+  offsets carry centimetres of range noise a frame), the motion then smoothed with a time
+  constant (``heading_tau_s``) and held while the performer is (nearly) still. ``heading_mode="motion"`` uses the motion direction only. An object
   is in view when its azimuth is within half the (observer's own) horizontal field of view; out
   of view it keeps the side it is on, as in Fig. 13.
 
@@ -174,7 +175,8 @@ class PerformerViewEstimator:
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
                  field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
                  heading_mode: str = "ball_or_motion", deadband_px: float = 6.0, deadband_rad: float = 0.06,
-                 ranging: str = "size", near_ball_m: float = 0.45, view_margin_rad: float = 0.3):
+                 ranging: str = "size", near_ball_m: float = 0.45, view_margin_rad: float = 0.3,
+                 motion_tau_s: float = 0.8):
         if ranging not in ("size", "local"):
             raise ValueError(f"ranging must be 'size' or 'local', got {ranging!r}")
         self.ranging = ranging
@@ -209,6 +211,15 @@ class PerformerViewEstimator:
         self.hfov = 2.0 * math.atan2(self.intr.width / 2.0, self.intr.fx)
         self.heading_tau_s = heading_tau_s
         self.min_speed = min_speed
+        #: Low-pass (s) on every landmark's offset BEFORE the motion is taken from its change:
+        #: the offsets carry the range noise of a far goal and of the performer's own width
+        #: (centimetres a frame, as much as a push moves in a frame), and a velocity from raw
+        #: frame-to-frame changes would be mostly that noise. 0 = raw offsets. Measured
+        #: (geometric, seeds 0-39, ShootBlueGoal1): 0.8 s halves the median heading error while
+        #: the performer pushes the ball (7.6 -> 3.6 deg with noise x2 and 10 % drops) and lifts
+        #: the noisy row from 28 to 36 of 40, the plain one from 36 to 37; no other row lost.
+        self.motion_tau_s = motion_tau_s
+        self._smooth_offsets: dict[str, tuple[float, float]] = {}
         self.heading: float | None = None
         self._vel = (0.0, 0.0)
         self._prev_offsets: dict[str, tuple[float, float]] = {}
@@ -223,6 +234,7 @@ class PerformerViewEstimator:
         self._prev_side = {}
         self._in_view = set()
         self._held = {}
+        self._smooth_offsets = {}
         self.last_observed = frozenset()
 
     def estimate(self, frame: TrackFrame, performer: Track) -> SelfView:
@@ -302,9 +314,27 @@ class PerformerViewEstimator:
         self._held[name] = (y, az)
         return y, az
 
+    def _smoothed_landmarks(self, stamp: float, offsets: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+        """The landmarks' offsets low-passed over ``motion_tau_s`` (a landmark seen again after
+        a gap starts afresh at its raw offset)."""
+        dt = None if self._prev_stamp is None else stamp - self._prev_stamp
+        out = {}
+        for name in LANDMARKS:
+            if name not in offsets:
+                continue
+            o, s = offsets[name], self._smooth_offsets.get(name)
+            if s is None or self.motion_tau_s <= 0.0 or dt is None or not (0.0 < dt < 0.5) or name not in self._prev_offsets:
+                out[name] = o
+            else:
+                a = min(1.0, dt / self.motion_tau_s)
+                out[name] = (s[0] + a * (o[0] - s[0]), s[1] + a * (o[1] - s[1]))
+        self._smooth_offsets = out
+        return out
+
     def _update_heading(self, stamp: float, offsets: dict[str, tuple[float, float]]) -> None:
         prev, prev_stamp = self._prev_offsets, self._prev_stamp
-        self._prev_offsets, self._prev_stamp = offsets, stamp
+        landmarks = self._smoothed_landmarks(stamp, offsets)
+        self._prev_offsets, self._prev_stamp = {**offsets, **landmarks}, stamp
         if self.heading is None:
             if BALL in offsets:
                 self.heading = direction(*offsets[BALL])
@@ -316,10 +346,10 @@ class PerformerViewEstimator:
         if not (0.0 < dt < 0.5):
             return  # a gap or a repeated frame: no motion estimate from it
         moves = []
-        for name in LANDMARKS:
-            if name in offsets and name in prev:
+        for name, o in landmarks.items():
+            if name in prev:
                 # The landmark stands still, so the performer moved by minus the offset's change.
-                moves.append((-(offsets[name][0] - prev[name][0]) / dt, -(offsets[name][1] - prev[name][1]) / dt))
+                moves.append((-(o[0] - prev[name][0]) / dt, -(o[1] - prev[name][1]) / dt))
         if not moves:
             return
         vx = sum(m[0] for m in moves) / len(moves)

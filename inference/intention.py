@@ -105,7 +105,7 @@ class _Robot:
 
     def __init__(self, engine: "IntentionEngine"):
         self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field)
-        self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps)
+        self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis)
         self.v_now: dict[str, float | None] = {n: None for n in engine.names}
         self.acc: dict[str, list] = {n: [0.0, 0] for n in engine.names}  # V sum, frames with evidence
         self.next_tick: float | None = None
@@ -129,7 +129,7 @@ class IntentionEngine:
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
                  debounce_frames: int = 3, rise_window: int = 15, forget_after_s: float = 2.0,
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
-                 dv_band: float = 0.005, g_band: float = 0.5):
+                 dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = False):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -168,6 +168,8 @@ class IntentionEngine:
         self.field = field or FieldSpec()
         self.level = level
         self.g_band = float(g_band)
+        #: Dead-band judged against the V of the last counted change (see ReliabilityTracker).
+        self.hysteresis = bool(hysteresis) and value_mode == "interp"
         self.debounce_frames = max(1, int(debounce_frames))
         self.rise_window = max(1, int(rise_window))
         self.forget_after_s = forget_after_s

@@ -55,10 +55,20 @@ class ReliabilityTracker:
     ``update(values)`` takes this frame's V per module (a missing name or None = not estimated)
     and returns the new g per module. ``eps``: the "unchanged" band on dV, one number or one per
     module name. g starts at ``initial`` (0: no module is believed before the
-    performer has shown anything)."""
+    performer has shown anything).
+
+    ``hysteresis``: what V_{t-1} is. False: the previous V given. True: the V at the last
+    COUNTED change (a rise or fall beyond ``eps``), so a dead-band is a Schmitt trigger rather
+    than a filter on steps: a slow rise made of steps each inside the band still counts once it
+    has added up to more than the band, and the rises and falls of a V that only oscillates are
+    counted by how far it went, so they nearly balance (to within about one step a cycle when the
+    cycle is lopsided: a sign-counting rule cannot do better). With a plain step dead-band a
+    cycle of one large rise and two small falls (a performer dithering between two actions)
+    counts +1 every cycle and walks g up for a module the performer does not pursue (measured:
+    ShootBlueGoal1's dithering trials, PassToTeammate2's g climbing to 0.7 on a periodic V)."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
-                 eps: float | Mapping[str, float] = EQUAL_EPS):
+                 eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be within [0, 1], got {beta!r}")
         self.names = tuple(names)
@@ -71,6 +81,7 @@ class ReliabilityTracker:
             self.eps = {n: float(eps) for n in self.names}
         if any(not (math.isfinite(e) and e >= 0.0) for e in self.eps.values()):
             raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
+        self.hysteresis = bool(hysteresis)
         self._initial = min(1.0, max(0.0, float(initial)))
         self.g: dict[str, float] = {n: self._initial for n in self.names}
         self._v: dict[str, float | None] = {n: None for n in self.names}
@@ -80,8 +91,9 @@ class ReliabilityTracker:
             v = values.get(name)
             if v is not None and not math.isfinite(v):
                 v = None
-            self.g[name] = update_reliability(self.g[name], self._v[name], v, self.beta, self.eps[name])
-            if v is not None:
+            prev = self._v[name]
+            self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
+            if v is not None and (not self.hysteresis or prev is None or abs(v - prev) > self.eps[name]):
                 self._v[name] = v
         return dict(self.g)
 

@@ -102,3 +102,27 @@ def test_debounce_state_needs_consecutive_sightings():
     for _ in range(3):
         state, pending = debounce_state(state, pending, 7, 3)
     assert (state, pending) == (7, (None, 0))
+
+
+def test_hysteresis_counts_slow_rises_that_steps_inside_the_band_lose():
+    # Steps of 0.4 with a band of 1.0: each step is "unchanged", but every 3 steps add up to more.
+    plain = ReliabilityTracker(["A"], beta=0.1, eps=1.0)
+    schmitt = ReliabilityTracker(["A"], beta=0.1, eps=1.0, hysteresis=True)
+    for i in range(13):
+        plain.update({"A": 0.4 * i})
+        schmitt.update({"A": 0.4 * i})
+    assert plain.g["A"] == 0.0
+    assert schmitt.g["A"] == pytest.approx(0.4)  # 4.8 in all: crossings at 1.2, 2.4, 3.6, 4.8
+
+
+def test_plain_band_climbs_on_a_lopsided_cycle_the_hysteresis_does_not():
+    # One rise of 2 then two falls of 1 (inside a band of 1.5): the plain band counts +1 a cycle.
+    cycle = [0.0, 2.0, 1.0]
+    plain = ReliabilityTracker(["A"], beta=0.1, eps=1.5)
+    schmitt = ReliabilityTracker(["A"], beta=0.1, eps=1.5, hysteresis=True)
+    for _ in range(6):
+        for v in cycle:
+            plain.update({"A": v})
+            schmitt.update({"A": v})
+    assert plain.g["A"] >= 0.5
+    assert schmitt.g["A"] <= 0.1 + 1e-9
