@@ -62,7 +62,8 @@ def test_geometric_camera_frames_published_with_wall_stamps():
         tracks, tsub = _collect(tool, TRACKS)
         dets, dsub = _collect(tool, DETECTIONS)
         time.sleep(0.3)  # the subscriptions reach the robot's session
-        pub = PerceptionPublisher(robot, "observer", camera, Perception.from_config(CFG), 30.0, max_age=0.2)
+        pub = PerceptionPublisher(robot, "observer", camera, Perception.from_config(CFG), 30.0, max_age=0.2,
+                                  freeze_heap=False)
         outcomes = []
         for _ in range(10):
             world.step(8)
@@ -91,7 +92,7 @@ def test_rendered_camera_driven_by_on_frame_and_a_polling_thread():
         camera = RenderedCamera(world, "observer", INTR, MOUNT)
         tracks, tsub = _collect(tool, TRACKS)
         time.sleep(0.3)
-        pub = PerceptionPublisher(robot, "observer", camera, Perception.from_config(CFG), 30.0)
+        pub = PerceptionPublisher(robot, "observer", camera, Perception.from_config(CFG), 30.0, freeze_heap=False)
         for _ in range(3):  # a producer pushes frames (intentbot sim's per-frame hook)
             world.step(8)
             pub.on_frame("observer", camera.capture())
@@ -145,7 +146,7 @@ def test_stale_missing_and_corrupt_frames_are_counted_never_published():
         tracks, tsub = _collect(tool, TRACKS)
         time.sleep(0.3)
         pub = PerceptionPublisher(robot, "observer", _ScriptedCamera(items, clock), Perception.from_config(CFG),
-                                  30.0, max_age=0.2, clock=clock)
+                                  30.0, max_age=0.2, clock=clock, freeze_heap=False)
         board = HealthBoard()
         assert pub.step() == NO_FRAME and pub.health().state is Health.DEGRADED
         assert pub.step() == STALE
@@ -163,6 +164,32 @@ def test_stale_missing_and_corrupt_frames_are_counted_never_published():
         assert [r.message.frame.seq for r in tracks] == [2]  # only the good frame crossed
         pub.close()
         tsub.close()
+
+
+@pytest.mark.timeout(20)
+def test_first_frame_freezes_the_heap_once_per_process(monkeypatch):
+    """gc.collect/gc.freeze are replaced by recorders here (a mock, because freezing the test
+    process's heap would reach into every later test); the publisher's first step calls them,
+    once for the process however many publishers step, and never with freeze_heap=False."""
+    from perception import publisher as publisher_module
+
+    calls = []
+    monkeypatch.setattr(publisher_module, "_heap_frozen", False)
+    monkeypatch.setattr(publisher_module.gc, "collect", lambda *a: calls.append("collect") or 0)
+    monkeypatch.setattr(publisher_module.gc, "freeze", lambda: calls.append("freeze"))
+    clock = ManualClock(100.0)
+    grey = np.full((INTR.height, INTR.width, 3), 90, np.uint8)
+    with session_pair() as (robot, _tool, _ep):
+        off = PerceptionPublisher(robot, "observer", _ScriptedCamera([Frame(grey, 100.0, 0)], clock),
+                                  Perception.from_config(CFG), 30.0, clock=clock, freeze_heap=False)
+        assert off.step() == PUBLISHED and calls == []
+        pubs = [PerceptionPublisher(robot, "observer", _ScriptedCamera([Frame(grey, 100.0, i)], clock),
+                                    Perception.from_config(CFG), 30.0, clock=clock) for i in range(2)]
+        assert calls == []  # not at construction: the set-up may not be over
+        assert [p.step() for p in pubs] == [PUBLISHED, PUBLISHED]
+        assert calls == ["collect", "freeze"]
+        for p in [off, *pubs]:
+            p.close()
 
 
 def test_bad_arguments_are_refused():
