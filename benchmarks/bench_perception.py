@@ -115,11 +115,14 @@ def time_resolution(w: int, h: int) -> dict:
             t["total_cpu"].append(cpu)
             n_det += len(dets.detections)
             n_trk += len(tracks.tracks)
-            for key, det in (("detect", detector), ("detect_before", old_detector)):
+            # alternate which goes first: the second finds the image (and the tracker code) in cache
+            pairs = (("detect", detector), ("detect_before", old_detector))
+            for key, det in pairs if k % 2 else pairs[::-1]:
                 df, wall, cpu = _timed(det.detect, img, k / 30.0, k)
                 t[key].append(wall)
                 t[key + "_cpu"].append(cpu)
-            for key, tracker in (("track", lean), ("track_before", plain)):
+            pairs = (("track", lean), ("track_before", plain))
+            for key, tracker in pairs if k % 2 else pairs[::-1]:
                 _, wall, cpu = _timed(tracker.update, df)
                 t[key].append(wall)
                 t[key + "_cpu"].append(cpu)

@@ -95,8 +95,9 @@ def side_by_side(n_frames: int) -> dict:
 
     t = {k: [] for k in ("before_cpu", "before_wall", "after_cpu", "after_wall")}
     n_tracks = 0
-    for frame in frames:
-        for key, fn in (("after", new), ("before", old)):
+    for i, frame in enumerate(frames):
+        order = (("after", new), ("before", old))
+        for key, fn in order if i % 2 else order[::-1]:  # alternate: the second one finds the image in cache
             w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
             payload = fn(frame)
             c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
