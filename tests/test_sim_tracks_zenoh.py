@@ -61,9 +61,12 @@ def test_geometric_camera_frames_published_with_wall_stamps():
         camera = GeometricCamera(world, "observer", INTR, MOUNT)
         tracks, tsub = _collect(tool, TRACKS)
         dets, dsub = _collect(tool, DETECTIONS)
-        time.sleep(0.3)  # the subscriptions reach the robot's session
         pub = PerceptionPublisher(robot, "observer", camera, Perception.from_config(CFG), 30.0, max_age=0.2,
                                   freeze_heap=False)
+        # every frame must arrive: wait until both subscriptions have reached the robot's session
+        # (a fixed sleep was not always enough on a loaded machine)
+        assert wait_for(lambda: pub._tracks._pub.matching_status.matching and
+                        pub._detections._pub.matching_status.matching)
         outcomes = []
         for _ in range(10):
             world.step(8)
