@@ -4,7 +4,11 @@ CPU time, with the detector and tracker of before side by side (same run, same f
 collections during the timed loop; and the tracker's accuracy gain at 3 px detection noise with
 10 % of frames dropped.
 
-Run: .venv/bin/python benchmarks/bench_perception.py   (writes out/bench/perception.json)"""
+Run: .venv/bin/python benchmarks/bench_perception.py [--rt-priority N]   (writes out/bench/perception.json)
+
+``--rt-priority N`` runs the timing under SCHED_FIFO priority N (root; opt-in, what a robot's
+perception process would get), so on a shared machine the wall-clock p99 shows this code rather
+than the other processes' time slices."""
 from __future__ import annotations
 
 import os
@@ -12,6 +16,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, numpy's BLAS included
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse
 import gc
 import math
 import sys
@@ -154,6 +159,9 @@ def tracking_gain(seed: int = 7) -> dict:
 
 
 def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 for the timing (default 0: off)")
+    a = ap.parse_args()
     cv2.setNumThreads(1)
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -161,11 +169,20 @@ def main() -> int:
         pass
     # p99 on a shared machine mostly measures the other processes: keep the load with the figures,
     # and the CPU time of this thread beside the wall time
-    figures = {"cv2_threads": cv2.getNumThreads(), "frames": FRAMES, "loadavg_1min_before": os.getloadavg()[0]}
+    figures = {"cv2_threads": cv2.getNumThreads(), "frames": FRAMES, "loadavg_1min_before": os.getloadavg()[0],
+               "scheduler": "other"}
+    if a.rt_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
+            figures["scheduler"] = f"fifo:{a.rt_priority}"
+        except (AttributeError, OSError) as exc:
+            print(f"--rt-priority: {exc}; timing at normal priority", file=sys.stderr)
     rows, side = [], []
     ok = True
     for w, h in TARGETS_MS:
         r = time_resolution(w, h)
+        if (w, h) == list(TARGETS_MS)[-1] and figures["scheduler"] != "other":
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # the accuracy part needs no priority
         figures[f"{w}x{h}"] = r
         passed = r["total_ms"]["p99"] <= r["target_p99_ms"]
         ok &= passed
@@ -188,7 +205,7 @@ def main() -> int:
           f"ratio {g['ratio']:.2f} (target <= 0.70), {g['ids']} ids for 2 objects")
     figures["loadavg_1min_after"] = os.getloadavg()[0]
     print(f"load average (1 min) before/after: {figures['loadavg_1min_before']:.2f} / {figures['loadavg_1min_after']:.2f} "
-          f"on {os.cpu_count()} cores")
+          f"on {os.cpu_count()} cores, scheduler {figures['scheduler']}")
     path = write("perception", figures)
     print(f"\nwritten {path}")
     return 0 if ok and g["ratio"] <= 0.7 else 1
