@@ -126,3 +126,56 @@ def test_smooth_push_line_never_needs_a_robot_inside_a_wall():
         assert abs(ball[0]) > 2.6 and abs(ball[1]) > 1.6, ball
     # In the open field the line goes straight to the target.
     assert push_direction(f, (0.0, 0.0), (3.0, 0.0)) == pytest.approx((1.0, 0.0))
+
+
+def bench_start(task, seed, chunk, index):
+    """The ``index``-th random start of chunk ``chunk`` of `intentbot bench modules --seed SEED`."""
+    import zlib
+
+    from sim_backend.behaviour_runner import evaluation_layout
+
+    rng = np.random.default_rng([[seed, chunk], zlib.crc32(task.encode())])
+    for _ in range(index + 1):
+        lay = evaluation_layout(MODULES.spec(task), rng)
+    return lay
+
+
+# Starts of `bench modules --seed 1` where the first smooth controller timed out: a ball near the
+# side wall pushed along it into a corner (ShootYellow, ShootBlue), a ball between a teammate and the
+# wall (PassToTeammate1), a robot pressing into a teammate on its way behind the ball (PassToTeammate2).
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("task,chunk,index", [
+    ("ShootYellow", 1, 4), ("ShootBlue", 1, 6), ("PassToTeammate1", 1, 7), ("PassToTeammate2", 0, 11),
+])
+def test_smooth_controllers_free_a_ball_from_walls_and_teammates(world, task, chunk, index):
+    r = run_trial(task, "smooth", MODULES, np.random.default_rng(0), world=world, layout=bench_start(task, 1, chunk, index))
+    assert r.success, (task, r.outcome, r.time_s)
+
+
+@pytest.mark.timeout(10)
+def test_smooth_push_line_feasibility_sees_walls_and_teammates():
+    from robot.field import TEAMMATE1, TEAMMATE2
+
+    ws = WorldState(robots={"performer": Pose2D(0.0, 0.0, 0.0)}, ball=(0.0, 0.0),
+                    teammates={TEAMMATE1: (-1.0, 1.4), TEAMMATE2: (-1.0, -1.4)})
+    ctl = SmoothController("ShootBlue")
+    mates = list(ws.teammates.values())
+    assert ctl._feasible(ws, (0.0, 0.0), (-3.2, 0.0), mates, None)  # open field, straight at the goal
+    assert not ctl._feasible(ws, (0.0, -1.4), (-3.2, -1.4), mates, None)  # teammate2 on the ball's path
+    assert not ctl._feasible(ws, (0.0, -1.85), (-3.2, 0.0), mates, None)  # ball on the wall: no place behind it
+    # No straight push from beside the wall past teammate2: the aim is an intermediate place whose
+    # line is clear, not the goal.
+    aim = ctl._aim(WorldState(robots=ws.robots, ball=(0.2, -1.6), teammates=ws.teammates), (0.2, -1.6), mates, None)
+    assert aim[0] > -3.0 and ctl._feasible(ws, (0.2, -1.6), aim, mates, None)
+
+
+@pytest.mark.timeout(40)
+@pytest.mark.skipif(not _HAVE_CAN_STACK, reason="sim_backend.sim_robot (SimRobot) is not in the tree yet")
+def test_learned_shoot_end_to_end_through_can_and_rendered_camera(can_channel):
+    """Issue 4: a learned shoot policy drives the robot through kinematics -> ODrive CAN driver ->
+    virtual CAN -> simulated ODrive nodes -> PyBullet, seeing through the rendered camera, and
+    scores (real time: a few seconds)."""
+    r = run_trial("ShootBlue", "learned", MODULES, np.random.default_rng(0), camera="rendered", stack="can",
+                  layout=layout((-1.0, -0.2, math.pi), (-1.6, -0.2)), max_time=15.0, can_channel=can_channel)
+    assert r.stack == "can" and r.camera == "rendered"
+    assert r.success, (r.outcome, r.time_s)
