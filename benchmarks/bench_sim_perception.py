@@ -20,7 +20,11 @@ encode), as CPU time of this thread and wall time, for the pipeline of before (s
 inRange per class per region, filterpy's generic filter, the stdlib JSON encoder) and the one
 shipped, interleaved frame by frame.
 
-    .venv/bin/python benchmarks/bench_sim_perception.py [--seconds 20] [--camera rendered|geometric]
+    .venv/bin/python benchmarks/bench_sim_perception.py [--seconds 20] [--camera rendered|geometric] [--rt-priority N]
+
+``--rt-priority N`` (opt-in, root) runs both processes under SCHED_FIFO priority N, as a robot's
+perception and its consumer would be, so that on a shared machine the wall-clock figures show
+this stack rather than the other processes' time slices.
 """
 from __future__ import annotations
 
@@ -112,9 +116,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="how long the sim publishes (wall s, default 20)")
     ap.add_argument("--camera", choices=("rendered", "geometric"), default="rendered")
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 for both processes (default 0: off)")
     ap.add_argument("--frames", type=int, default=150, help="rendered frames for the in-process side by side (default 150)")
     a = ap.parse_args()
     side = side_by_side(a.frames) if a.frames > 0 else None
+    scheduler, preexec = "other", None
+    if a.rt_priority > 0:
+        try:  # before the session opens: zenoh's threads inherit the policy
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
+            scheduler = f"fifo:{a.rt_priority}"
+            preexec = lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))  # noqa: E731
+        except (AttributeError, OSError) as exc:
+            print(f"--rt-priority: {exc}; normal priority", file=sys.stderr)
     ep = f"tcp/127.0.0.1:{free_port()}"
     load_before = os.getloadavg()[0]
     capture_ms, wire_ms, process_ms, seqs = [], [], [], []
@@ -133,7 +146,7 @@ def main() -> int:
         sub = zenoh_net.Subscriber(tool, zenoh_net.key("observer", "perception/tracks"), on_tracks)
         cmd = [sys.executable, "-m", "robot.cli", "sim", "--camera", a.camera, "--listen", "none", "--connect", ep,
                "--seconds", str(a.seconds), "--json", "--can-channel", f"bench-{uuid.uuid4().hex[:8]}"]
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=a.seconds + 60)
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=a.seconds + 60, preexec_fn=preexec)
         sub.close()
         drops = sub.drops()
     if proc.returncode != 0:
@@ -151,7 +164,7 @@ def main() -> int:
     in_order = seqs == sorted(seqs)
     print(f"intentbot sim ({a.camera} camera, {report['sim_time_s'] and published / report['sim_time_s']:.1f} Hz on the "
           f"sim clock, real-time factor {rtf:.2f}) -> zenoh tcp/127.0.0.1 -> this process, {a.seconds:g} s, "
-          f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after on {os.cpu_count()} cores")
+          f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after on {os.cpu_count()} cores, scheduler {scheduler}")
     print(table(rows, ("measure", "p50", "p99", "max", "target", "met")))
     print(f"received {len(seqs)} of {published} ({100.0 * len(seqs) / max(published, 1):.1f} %), in order: {in_order}, "
           f"drops: {drops or 'none'}")
@@ -167,7 +180,7 @@ def main() -> int:
     path = write(f"sim_perception_{a.camera}", {
         "camera": a.camera, "seconds": a.seconds, "published": published, "received": len(seqs),
         "in_order": in_order, "sim_time_s": report["sim_time_s"], "wall_s": report["wall_s"], "realtime_factor": rtf,
-        "load_average": [load_before, os.getloadavg()[0]], "cores": os.cpu_count(),
+        "load_average": [load_before, os.getloadavg()[0]], "cores": os.cpu_count(), "scheduler": scheduler,
         "drops": {f"{k}:{r}": c for (k, r), c in drops.items()},
         "capture_to_arrival_ms": cs, "publish_to_arrival_ms": ws, "capture_to_publish_ms": ps,
         "targets": {"capture_to_arrival_p50_ms": P50_MS, "capture_to_arrival_p99_ms": P99_MS}, "met": met,
