@@ -3,9 +3,12 @@
 One BGR->HSV conversion per frame; then, so that the cost follows the coloured part of the image
 and not its size, a single "saturated anywhere" mask (the loosest S and V bounds over all classes)
 is pooled into coarse cells, the cells' connected components give disjoint regions of interest,
-and only inside those does each colour class get its ``cv2.inRange`` and
-``cv2.connectedComponentsWithStats``. Every pixel a class admits is also admitted by the loose
-mask, and a connected blob covers 8-connected coarse cells, so the regions never cut a blob: the
+and only inside those is anything else done. In a region, the hue histogram of its loosely
+admitted pixels names the classes whose hue box is present; each of those gets its
+``cv2.inRange``, and its components are labelled (``connectedComponentsWithStats``, the BBDT
+algorithm) inside the bounding box of its own pixels only. Every pixel a class admits is also
+admitted by the loose mask and has a hue in the class's box, and a connected blob covers
+8-connected coarse cells, so neither the regions nor the hue test ever lose or cut a blob: the
 result is exactly that of running every class over the whole image (tested).
 
 Image coordinates follow :mod:`robot.camera_model`: (u, v) = (column, row), (0, 0) the centre of

@@ -259,3 +259,31 @@ def test_calibrate_colors_bad_input_is_a_clear_error(tmp_path, capsys):
     assert "X,Y,W,H" in capsys.readouterr().err
     assert main(["calibrate-colors", str(tmp_path / "none.png"), "--object", "ball", "--roi", "1,2,3,4"]) == 1
     assert "cannot read" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_overlapping_and_wrapping_hue_boxes_give_the_whole_image_result(seed):
+    """Classes whose hue boxes overlap (one pixel in two classes), differ only in S or V, wrap
+    through red, or admit nothing of a region whose hue they share: the per-region hue test
+    must neither skip nor add a class."""
+    colors = {"wide": ColorSection(h_min=0, h_max=60, s_min=80, v_min=40, max_count=8),
+              "narrow_bright": ColorSection(h_min=20, h_max=30, s_min=150, v_min=200, max_count=8),
+              "red_wrap": ColorSection(h_min=170, h_max=10, s_min=120, v_min=60, max_count=8),
+              "blue_pale": ColorSection(h_min=100, h_max=130, s_min=60, s_max=140, v_min=60, max_count=8)}
+    detector = ColorDetector(colors)
+    rng = np.random.default_rng(100 + seed)
+    img = grey(257, 191)
+    for _ in range(80):
+        hsv = np.uint8([[[int(rng.integers(0, 180)), int(rng.integers(40, 256)), int(rng.integers(30, 256))]]])
+        colour = tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
+        x, y = int(rng.integers(-5, 257)), int(rng.integers(-5, 191))
+        cv2.rectangle(img, (x, y), (x + int(rng.integers(2, 30)), y + int(rng.integers(2, 30))), colour, -1)
+    # one patch inside each box for sure; (25, 200, 230) is in "wide" as well as "narrow_bright"
+    for hsv in ((40, 120, 120), (25, 200, 230), (175, 200, 200), (115, 100, 150)):
+        colour = tuple(int(c) for c in cv2.cvtColor(np.uint8([[hsv]]), cv2.COLOR_HSV2BGR)[0, 0])
+        x, y = int(rng.integers(0, 240)), int(rng.integers(0, 175))
+        cv2.rectangle(img, (x, y), (x + 12, y + 12), colour, -1)
+    fast, slow = detector.detect(img, 0.0, 0), detector.detect_whole_image(img, 0.0, 0)
+    key = lambda d: (d.name, d.bbox, d.area, d.bottom, d.visibility, round(d.u, 6), round(d.v, 6))
+    assert sorted(map(key, fast.detections)) == sorted(map(key, slow.detections))
+    assert len({d.name for d in slow.detections}) == 4  # the scene exercises every class
