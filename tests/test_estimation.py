@@ -132,3 +132,37 @@ def test_goal_ranged_by_its_width_unless_cut_or_narrowed():
     assert apparent_range(goal(20.0, 40.0), "blue_goal", field, intr) == pytest.approx(by_height)  # touches u=0
     narrowed = apparent_range(goal(160.0, 30.0), "blue_goal", field, intr)
     assert narrowed == pytest.approx(1.15 * by_height)
+
+
+def _jittered(fr: TrackFrame, rng, px: float) -> TrackFrame:
+    """The frame with Gaussian noise (px) on every track's rows and columns, as detection noise
+    puts it on real tracks."""
+    out = []
+    for t in fr.tracks:
+        du, dv = rng.normal(0.0, px, 2)
+        out.append(Track(t.track_id, t.name, t.status, t.u + du, t.v + dv, t.bottom + dv, t.width, t.height))
+    return TrackFrame(fr.stamp, fr.seq, fr.width, fr.height, tuple(out))
+
+
+@pytest.mark.timeout(20)
+def test_landmark_low_pass_steadies_the_heading_of_a_pushing_performer():
+    """A performer pushing the ball at 0.3 m/s (heading from its motion relative to the goal),
+    every row and column jittered by 1.5 px: the landmark low-pass (motion_tau_s) must make the
+    heading error clearly smaller than raw frame-to-frame offsets do."""
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    errs = {}
+    for tau in (0.0, 0.8):
+        rng = np.random.default_rng(7)
+        est = PerformerViewEstimator(MOUNT, INTR, F, ranging="local", motion_tau_s=tau)
+        e = []
+        for i in range(150):
+            t = i / 30.0
+            x = 0.5 - 0.3 * t  # toward the blue goal (-x), ball 0.3 m ahead
+            fr = _jittered(_frame(t, obs, Pose2D(x, 0.0, math.pi), (x - 0.3, 0.0)), rng, 1.5)
+            est.estimate(fr, fr.of("performer")[0])
+            if i >= 45:  # after the smoothing has settled
+                # Local frame: 0 = away from the observer (field -y here), + counter-clockwise.
+                e.append(abs(math.atan2(math.sin(est.heading - (-math.pi / 2)), math.cos(est.heading + math.pi / 2))))
+        errs[tau] = float(np.mean(e))
+    assert errs[0.8] < 0.6 * errs[0.0], errs
+    assert errs[0.8] < 0.35, errs
