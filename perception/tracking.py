@@ -379,8 +379,11 @@ class ObjectTracker:
         for gate in (self.params.gate_chi2, self.params.loose_gate_chi2):
             if not free_t or not free_d:
                 break
-            sub_d2 = d2[np.ix_(free_t, free_d)]
-            cost = np.where(sub_d2 <= gate, nll[np.ix_(free_t, free_d)], _BIG)
+            if len(free_t) == d2.shape[0] and len(free_d) == d2.shape[1]:
+                sub_d2, sub_nll = d2, nll  # the first pass: everything is free
+            else:
+                sub_d2, sub_nll = d2[free_t][:, free_d], nll[free_t][:, free_d]
+            cost = np.where(sub_d2 <= gate, sub_nll, _BIG)
             rows, cols = linear_sum_assignment(cost)
             new = [(free_t[i], free_d[j]) for i, j in zip(rows, cols) if cost[i, j] < _BIG]
             pairs += new
