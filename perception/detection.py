@@ -81,13 +81,9 @@ def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: 
     ``offset`` = (column, row) of the mask's top-left pixel in the full image."""
     n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, CCL_ALGORITHM)
     ox, oy = offset
-    out = []
-    for i in range(1, n):
-        left, top, w, h, area = (int(x) for x in stats[i])
-        if area < min_area:
-            continue
-        out.append(Blob(left + ox, top + oy, w, h, area, float(centroids[i, 0]) + ox, float(centroids[i, 1]) + oy))
-    return out
+    keep = np.flatnonzero(stats[1:n, cv2.CC_STAT_AREA] >= min_area) + 1  # speckle never reaches Python
+    return [Blob(left + ox, top + oy, w, h, area, cu + ox, cv + oy)
+            for (left, top, w, h, area), (cu, cv) in zip(stats[keep].tolist(), centroids[keep].tolist())]
 
 
 def _blob_order(b: Blob) -> tuple[int, int, int]:
