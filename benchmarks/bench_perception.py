@@ -131,6 +131,8 @@ def time_resolution(w: int, h: int) -> dict:
                 _, wall, cpu = _timed(tracker.update, df)
                 t[key].append(wall)
                 t[key + "_cpu"].append(cpu)
+    for when, suffix in (("detect_track", ""), ("detect_track_before", "_before")):
+        t[f"{when}_cpu"] = [a + b for a, b in zip(t[f"detect{suffix}_cpu"], t[f"track{suffix}_cpu"])]
     out = {f"{k}_ms": stats(v[30:]) for k, v in t.items()}
     return {**out, "detections_per_frame": n_det / FRAMES, "tracks_per_frame": n_trk / FRAMES,
             "gc_collections": collections.runs, "gc_max_pause_ms": collections.max_ms,
@@ -190,7 +192,7 @@ def main() -> int:
                      f"{r['total_ms']['median']:.3f}", f"{r['total_ms']['p99']:.3f}",
                      f"{r['total_cpu_ms']['median']:.3f}", f"{r['total_cpu_ms']['p99']:.3f}", f"{r['target_p99_ms']:.1f}",
                      f"{r['detections_per_frame']:.1f}", str(r["gc_collections"]), "yes" if passed else "NO"))
-        for part in ("detect", "track"):
+        for part in ("detect", "track", "detect_track"):
             before, after = r[f"{part}_before_cpu_ms"], r[f"{part}_cpu_ms"]
             side.append((f"{w}x{h}", part, f"{before['median']:.3f}", f"{after['median']:.3f}",
                          f"{before['p99']:.3f}", f"{after['p99']:.3f}", f"{before['median'] / after['median']:.2f}x"))
