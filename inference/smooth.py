@@ -323,8 +323,11 @@ class SmoothController:
         if self.pushing:
             self._orbit = None
         if self.pushing:
-            v = PUSH_SPEED * self.speed_scale
-            corr = -2.0 * lateral  # slide back onto the line while pushing: the aim is corrected continuously
+            # The line is re-drawn from the ball to the aim every frame, so a ball that drifts is
+            # aimed again from where it is. A robot off the line pushes the ball off it (the contact
+            # normal), so it eases off forward while it slides back behind the ball.
+            v = PUSH_SPEED * self.speed_scale * max(0.3, 1.0 - abs(lateral) / 0.12)
+            corr = -3.0 * lateral
             return v * ux + corr * nx, v * uy + corr * ny, face_ball
         # Approach: round the ball on a circle (the side whose arc is clear of walls and teammates)
         # to the point behind it on the line, sliding round teammates: a curved path that never
