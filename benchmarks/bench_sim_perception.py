@@ -20,7 +20,10 @@ encode), as CPU time of this thread and wall time, for the pipeline of before (s
 inRange per class per region, filterpy's generic filter, the stdlib JSON encoder) and the one
 shipped, interleaved frame by frame.
 
-    .venv/bin/python benchmarks/bench_sim_perception.py [--seconds 20] [--camera rendered|geometric] [--rt-priority N]
+    .venv/bin/python benchmarks/bench_sim_perception.py [--seconds 20] [--camera rendered|geometric] [--rt-priority N] [--before]
+
+``--before`` runs the simulation a second time with session 1's hot path (the same process
+otherwise: ``benchmarks/_sim_before.py``) and prints both side by side.
 
 ``--rt-priority N`` (opt-in, root) runs both processes under SCHED_FIFO priority N, as a robot's
 perception and its consumer would be, so that on a shared machine the wall-clock figures show
@@ -52,6 +55,45 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def run_sim(a, preexec, entry: list[str]) -> dict | None:
+    """One ``intentbot sim`` run (``entry`` + sim arguments) publishing to a subscriber in this
+    process; its figures, or None (with its stderr printed) when it failed."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    load_before = os.getloadavg()[0]
+    capture_ms, wire_ms, process_ms, seqs = [], [], [], []
+    lock = threading.Lock()
+
+    def on_tracks(rec):
+        m = rec.message
+        with lock:
+            capture_ms.append((rec.received - m.stamp) * 1e3)
+            wire_ms.append((rec.received - m.sent) * 1e3)
+            process_ms.append((m.sent - m.stamp) * 1e3)
+            seqs.append(m.frame.seq)
+
+    # This process listens and subscribes first, so the sim's first frame already has a subscriber.
+    with zenoh_net.open_session(listen=[ep]) as tool:
+        sub = zenoh_net.Subscriber(tool, zenoh_net.key("observer", "perception/tracks"), on_tracks)
+        cmd = entry + ["sim", "--camera", a.camera, "--listen", "none", "--connect", ep,
+                       "--seconds", str(a.seconds), "--json", "--can-channel", f"bench-{uuid.uuid4().hex[:8]}"]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=a.seconds + 60, preexec_fn=preexec)
+        sub.close()
+        drops = sub.drops()
+    if proc.returncode != 0 or not capture_ms:
+        print(proc.stderr[-3000:], file=sys.stderr)
+        return None
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    published = report["perception"]["published"]
+    return {"published": published, "received": len(seqs), "in_order": seqs == sorted(seqs),
+            "sim_time_s": report["sim_time_s"], "wall_s": report["wall_s"],
+            "realtime_factor": report["sim_time_s"] / report["wall_s"],
+            "rate_hz": report["sim_time_s"] and published / report["sim_time_s"],
+            "load_average": [load_before, os.getloadavg()[0]],
+            "drops": {f"{k}:{r}": c for (k, r), c in drops.items()},
+            "capture_to_arrival_ms": stats(capture_ms), "publish_to_arrival_ms": stats(wire_ms),
+            "capture_to_publish_ms": stats(process_ms)}
 
 
 def side_by_side(n_frames: int) -> dict:
@@ -117,6 +159,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="how long the sim publishes (wall s, default 20)")
     ap.add_argument("--camera", choices=("rendered", "geometric"), default="rendered")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority 1-99 for both processes (default 0: off)")
+    ap.add_argument("--before", action="store_true",
+                    help="run the sim a second time with the hot path of before (benchmarks/_sim_before.py) and compare")
     ap.add_argument("--frames", type=int, default=150, help="rendered frames for the in-process side by side (default 150)")
     a = ap.parse_args()
     side = side_by_side(a.frames) if a.frames > 0 else None
@@ -128,46 +172,34 @@ def main() -> int:
             preexec = lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))  # noqa: E731
         except (AttributeError, OSError) as exc:
             print(f"--rt-priority: {exc}; normal priority", file=sys.stderr)
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    load_before = os.getloadavg()[0]
-    capture_ms, wire_ms, process_ms, seqs = [], [], [], []
-    lock = threading.Lock()
-
-    def on_tracks(rec):
-        m = rec.message
-        with lock:
-            capture_ms.append((rec.received - m.stamp) * 1e3)
-            wire_ms.append((rec.received - m.sent) * 1e3)
-            process_ms.append((m.sent - m.stamp) * 1e3)
-            seqs.append(m.frame.seq)
-
-    # This process listens and subscribes first, so the sim's first frame already has a subscriber.
-    with zenoh_net.open_session(listen=[ep]) as tool:
-        sub = zenoh_net.Subscriber(tool, zenoh_net.key("observer", "perception/tracks"), on_tracks)
-        cmd = [sys.executable, "-m", "robot.cli", "sim", "--camera", a.camera, "--listen", "none", "--connect", ep,
-               "--seconds", str(a.seconds), "--json", "--can-channel", f"bench-{uuid.uuid4().hex[:8]}"]
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=a.seconds + 60, preexec_fn=preexec)
-        sub.close()
-        drops = sub.drops()
-    if proc.returncode != 0:
-        print(proc.stderr[-3000:], file=sys.stderr)
+    after = run_sim(a, preexec, [sys.executable, "-m", "robot.cli"])
+    before = run_sim(a, preexec, [sys.executable, str(Path(__file__).resolve().parent / "_sim_before.py")]) \
+        if a.before else None
+    if after is None or (a.before and before is None):
         return 1
-    report = json.loads(proc.stdout.strip().splitlines()[-1])
-    published = report["perception"]["published"]
-    cs, ws, ps = stats(capture_ms), stats(wire_ms), stats(process_ms)
+    cs, ws, ps = after["capture_to_arrival_ms"], after["publish_to_arrival_ms"], after["capture_to_publish_ms"]
     met = cs["median"] <= P50_MS and cs["p99"] <= P99_MS
     rows = [("capture -> arrival (ms)", f"{cs['median']:.3f}", f"{cs['p99']:.3f}", f"{cs['max']:.3f}",
              f"p50 <= {P50_MS}, p99 <= {P99_MS}", "yes" if met else "NO"),
             ("publish -> arrival, wire (ms)", f"{ws['median']:.3f}", f"{ws['p99']:.3f}", f"{ws['max']:.3f}", "-", "-"),
             ("capture -> publish, pipeline (ms)", f"{ps['median']:.3f}", f"{ps['p99']:.3f}", f"{ps['max']:.3f}", "-", "-")]
-    rtf = report["sim_time_s"] / report["wall_s"]
-    in_order = seqs == sorted(seqs)
-    print(f"intentbot sim ({a.camera} camera, {report['sim_time_s'] and published / report['sim_time_s']:.1f} Hz on the "
-          f"sim clock, real-time factor {rtf:.2f}) -> zenoh tcp/127.0.0.1 -> this process, {a.seconds:g} s, "
-          f"load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after on {os.cpu_count()} cores, scheduler {scheduler}")
+    print(f"intentbot sim ({a.camera} camera, {after['rate_hz']:.1f} Hz on the sim clock, real-time factor "
+          f"{after['realtime_factor']:.2f}) -> zenoh tcp/127.0.0.1 -> this process, {a.seconds:g} s, load average "
+          f"{after['load_average'][0]:.1f} before, {after['load_average'][1]:.1f} after on {os.cpu_count()} cores, "
+          f"scheduler {scheduler}")
     print(table(rows, ("measure", "p50", "p99", "max", "target", "met")))
-    print(f"received {len(seqs)} of {published} ({100.0 * len(seqs) / max(published, 1):.1f} %), in order: {in_order}, "
-          f"drops: {drops or 'none'}")
+    print(f"received {after['received']} of {after['published']} "
+          f"({100.0 * after['received'] / max(after['published'], 1):.1f} %), in order: {after['in_order']}, "
+          f"drops: {after['drops'] or 'none'}")
+    if before is not None:
+        print(f"\nthe same run with the hot path of before (benchmarks/_sim_before.py), load average "
+              f"{before['load_average'][0]:.1f} -> {before['load_average'][1]:.1f}:")
+        rows = []
+        for key, label in (("capture_to_arrival_ms", "capture -> arrival"), ("publish_to_arrival_ms", "wire"),
+                           ("capture_to_publish_ms", "pipeline")):
+            b_, n_ = before[key], after[key]
+            rows.append((label + " (ms)", f"{b_['median']:.3f}", f"{n_['median']:.3f}", f"{b_['p99']:.3f}", f"{n_['p99']:.3f}"))
+        print(table(rows, ("measure", "before p50", "after p50", "before p99", "after p99")))
     if side is not None:
         print(f"\nin this process, {side['frames']} rendered frames, frame -> tracks payload (detect + track + encode), "
               f"load average {side['load_average']:.1f}:")
@@ -178,13 +210,10 @@ def main() -> int:
                          f"{b['median'] / n['median']:.2f}x"))
         print(table(rows, ("measure", "before p50", "after p50", "before p99", "after p99", "speed-up p50")))
     path = write(f"sim_perception_{a.camera}", {
-        "camera": a.camera, "seconds": a.seconds, "published": published, "received": len(seqs),
-        "in_order": in_order, "sim_time_s": report["sim_time_s"], "wall_s": report["wall_s"], "realtime_factor": rtf,
-        "load_average": [load_before, os.getloadavg()[0]], "cores": os.cpu_count(), "scheduler": scheduler,
-        "drops": {f"{k}:{r}": c for (k, r), c in drops.items()},
-        "capture_to_arrival_ms": cs, "publish_to_arrival_ms": ws, "capture_to_publish_ms": ps,
+        "camera": a.camera, "seconds": a.seconds, "cores": os.cpu_count(), "scheduler": scheduler,
+        **{k: v for k, v in after.items() if k != "rate_hz"},
         "targets": {"capture_to_arrival_p50_ms": P50_MS, "capture_to_arrival_p99_ms": P99_MS}, "met": met,
-        "frame_to_payload_in_process": side})
+        "before": before, "frame_to_payload_in_process": side})
     print(f"wrote {path}")
     return 0
 
