@@ -158,7 +158,8 @@ def cv_update(x: list[float], p: list[float], y: list[float], s: list[float]) ->
 class LeanFilter:
     """The working copy of one track's ``KalmanFilter`` state as Python floats: :meth:`load` reads
     ``kf.x`` and the axis blocks of ``kf.P`` (the filter's own state stays the truth between
-    frames), :meth:`store` writes them back in place, with the F and Q last moved by."""
+    frames), :meth:`store` writes them back in place, with the F and Q last moved by. It assumes
+    what the tracker guarantees: P block-diagonal (entries across axes zero), x (6, 1), P (6, 6)."""
 
     __slots__ = ("kf", "x", "p", "f", "q")
 
