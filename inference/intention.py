@@ -20,8 +20,15 @@ performer-coloured track id each):
    jitter, so a finer dead-band still rejects it and a slow true rise counts sooner (measured,
    geometric Table 2, seeds 12-31: 0.2 s / 1 % gave 65/90/100/100 %, median first correct
    3.07/1.87/2.27/0.47 s; 0.3 s / 0.5 % 80/100/100/100 %, 2.62/0.92/1.45/0.67 s; a 0.1 s
-   period or a larger beta lost trials). A module whose objects the observer did not see during a whole
-   period gets no evidence (g unchanged). ``value_mode="discrete"`` is the frame-by-frame
+   period or a larger beta lost trials). The dead-band is a Schmitt trigger (``hysteresis``,
+   :class:`inference.reliability.ReliabilityTracker`): a period's mean V is compared with the
+   mean of the last period that COUNTED, so a slow approach whose every step is inside the band
+   still adds up to rises, and a performer dithering between two actions (the learned ShootBlue
+   orbiting its ball) no longer walks g up for a module whose V jumps up in one step and falls in
+   two small ones (measured, geometric seeds 0-39 with the landmark low-pass: ShootBlueGoal1
+   median first correct 2.47 -> 2.17 s plain and 2.50 -> 2.17 s with noise x2 and 10 % drops;
+   successes 310 of 320 over the four rows and both conditions, 311 without). A module whose
+   objects the observer did not see during a whole period gets no evidence (g unchanged). ``value_mode="discrete"`` is the frame-by-frame
    rule on the debounced value state;
 4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support
    ``g_band`` (0.5): inside it the module that explains more state variables wins.
@@ -129,7 +136,7 @@ class IntentionEngine:
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
                  debounce_frames: int = 3, rise_window: int = 15, forget_after_s: float = 2.0,
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
-                 dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = False):
+                 dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = True):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
