@@ -3,10 +3,13 @@
 
 These use the world's ground-truth poses (privileged: a :class:`~sim_backend.state.WorldState`),
 because they exist to make a performer move in a way the observer never learned, not to be
-another perception-driven behaviour. The motion: always face the ball (or the goal), translate
-along a curved path (a detour round the ball's side when coming from in front of it) to a point
-behind the ball on the line to the target, then push through the ball toward the target; every
-command is acceleration-limited so velocity changes are continuous.
+another perception-driven behaviour. The motion (shoot and pass): pick a straight push line for
+the ball that the robot can stand behind and that no teammate blocks (else an intermediate place in
+the open field first: a ball near a wall is rolled off it, a teammate in the way is passed round),
+go round the ball on a spiral to behind it on that line (the way round that is clear of walls and
+teammates), then push, re-aiming from wherever the ball is every frame; back off and plan again
+when the ball is stuck. Every command is acceleration-limited in the field frame, so the velocity
+is continuous: no stop-and-turn primitives (the learned policies switch bang-bang twists).
 
 API for the scenario runner: ``SmoothController(task).command(world_state, robot_name) -> Twist``
 (robot frame); ``speed_scale`` multiplies the speeds. The learned counterpart is

@@ -179,3 +179,42 @@ def test_learned_shoot_end_to_end_through_can_and_rendered_camera(can_channel):
                   layout=layout((-1.0, -0.2, math.pi), (-1.6, -0.2)), max_time=15.0, can_channel=can_channel)
     assert r.stack == "can" and r.camera == "rendered"
     assert r.success, (r.outcome, r.time_s)
+
+
+@pytest.mark.timeout(30)
+def test_smooth_velocity_is_continuous_over_a_whole_shot_unlike_the_learned_one(world):
+    """Section 4.2: the performer's manner is smooth (acceleration-limited field-frame velocity
+    through approach, orbit, push and back-off), the observer's learned manner zippy."""
+    from inference.policies import LearnedController
+    from inference.smooth import MAX_ACCEL
+    from inference.view import view_from_detections
+    from robot.camera_model import CameraMount, Intrinsics
+    from sim_backend.behaviour_runner import FRAME_RATE
+    from sim_backend.geometric_camera import measure
+
+    def field_velocities(controller):
+        world.reset(bench_start("ShootBlue", 1, 1, 6))  # round the ball, off the wall, past teammate2
+        substeps = max(1, int(round(1.0 / (FRAME_RATE * world.time_step))))
+        view, out = None, []
+        spec = MODULES.spec("ShootBlue")
+        while world.time < 25.0:
+            state = world.snapshot()
+            pose = state.robots["performer"]
+            if isinstance(controller, SmoothController):
+                tw = controller.command(state, "performer")
+            else:
+                view = view_from_detections(measure(state, "performer", CameraMount(), Intrinsics()), Intrinsics(), view)
+                tw = controller.command(view)
+            c, s = math.cos(pose.heading), math.sin(pose.heading)
+            out.append((c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy))
+            world.set_robot_twist("performer", tw)
+            world.step(substeps)
+            if task_outcome(spec, world.snapshot()) is not None:
+                break
+        v = np.asarray(out)
+        return np.hypot(*np.diff(v, axis=0).T)  # m/s change per frame (the command, field frame)
+
+    smooth = field_velocities(SmoothController("ShootBlue"))
+    learned = field_velocities(LearnedController(MODULES, "ShootBlue"))
+    assert smooth.max() <= MAX_ACCEL / FRAME_RATE + 1e-9
+    assert learned.max() > 5 * MAX_ACCEL / FRAME_RATE  # bang-bang switching between actions
