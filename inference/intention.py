@@ -31,7 +31,8 @@ performer-coloured track id each):
    objects the observer did not see during a whole period gets no evidence (g unchanged). ``value_mode="discrete"`` is the frame-by-frame
    rule on the debounced value state;
 4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support
-   ``g_band`` (0.5): inside it the module that explains more state variables wins.
+   ``g_band`` (0.5): inside it the module that explains more state variables wins, then the
+   larger g, then the larger rise of V over the last ``rise_window`` frames (0.1 s).
 
 Bad input never raises out of :meth:`IntentionEngine.step`: an object that is not a TrackFrame, a
 frame with a non-finite or backward stamp, a track with non-finite or impossible numbers, are
@@ -129,12 +130,17 @@ class IntentionEngine:
     ``modules``: a :class:`inference.artifact.LearnedModules` (``names``, ``specs``,
     ``value_table(name)``); ``beta``: the reliability step; ``mount``, ``intr``: the OBSERVER's own
     camera; ``level``: the candidate threshold on g; ``debounce_frames``: frames a new value state
-    must persist; ``rise_window``: frames over which the selector's "recent rise" is taken;
+    must persist; ``rise_window``: frames over which the selector's "recent rise" is taken (3,
+    0.1 s: it decides between modules of equal g and equal specificity, and what the V is doing
+    NOW names the module the performer pursues now; measured by replaying the selector on
+    recorded trials, geometric ShootBlueGoal1 seeds 100-139: median first correct 2.25 -> 1.90 s
+    plain, 2.17 -> 1.98 s noisy, rendered seeds 0-19 3.07 -> 2.0 s, no success lost on any row;
+    15 frames was the earlier default);
     ``forget_after_s``: a performer track unseen this long is forgotten with its reliabilities."""
 
     def __init__(self, modules, beta: float = 0.1, mount: CameraMount | None = None,
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
-                 debounce_frames: int = 3, rise_window: int = 15, forget_after_s: float = 2.0,
+                 debounce_frames: int = 3, rise_window: int = 3, forget_after_s: float = 2.0,
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
                  dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = True):
         from inference.modules import value_state
