@@ -138,13 +138,26 @@ def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics) -> f
     return intr.fx * 2.0 * radius / max(t.width, 2.0)
 
 
+def _unhidden_column(goal: Track, perf: Track) -> float:
+    """The image column (px) of a goal's mouth centre when the performer may hide part of it: a
+    goal box that overlaps the performer's columns has lost the part behind the performer, and
+    its visible centre is thrown away from the performer (measured: a goal just behind a
+    shooting performer read as out of the performer's view, the shot's V falling to its floor
+    in the last frames). The mouth is then taken to span the union of both boxes' columns."""
+    gl, gr = goal.u - goal.width / 2.0, goal.u + goal.width / 2.0
+    pl, pr = perf.u - perf.width / 2.0, perf.u + perf.width / 2.0
+    if gr < pl or gl > pr:
+        return goal.u
+    return (min(gl, pl) + max(gr, pr)) / 2.0
+
+
 def sized_offset(perf: Track, obj: Track, name: str, field: FieldSpec, intr: Intrinsics) -> tuple[float, float]:
     """Rough floor offset performer centre -> object centre (m; lateral + right in the
     observer's image, depth + away from the observer), each ranged by its apparent size
     (:func:`apparent_range`) along the bearing of its image column."""
     def point(t: Track, n: str) -> tuple[float, float]:
         d = apparent_range(t, n, field, intr)
-        b = azimuth_of_column(t.u, intr)
+        b = azimuth_of_column(_unhidden_column(t, perf) if n in (YELLOW_GOAL, BLUE_GOAL) else t.u, intr)
         return -d * math.sin(b), d * math.cos(b)
 
     px, pz = point(perf, PERFORMER)

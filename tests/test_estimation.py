@@ -166,3 +166,16 @@ def test_landmark_low_pass_steadies_the_heading_of_a_pushing_performer():
         errs[tau] = float(np.mean(e))
     assert errs[0.8] < 0.6 * errs[0.0], errs
     assert errs[0.8] < 0.35, errs
+
+
+def test_a_goal_partly_hidden_behind_the_performer_is_centred_over_both_boxes():
+    """The visible part of a goal box overlapping the performer's is thrown away from the
+    performer; its mouth is taken to span both boxes. A goal clear of the performer keeps its
+    own centre."""
+    from inference.estimation import _unhidden_column
+
+    perf = Track(1, "performer", TrackStatus.CONFIRMED, 150.0, 120.0, 140.0, 20.0, 24.0)
+    hidden = Track(3, "blue_goal", TrackStatus.CONFIRMED, 170.0, 60.0, 70.0, 30.0, 22.0)  # 155..185 vs 140..160
+    assert _unhidden_column(hidden, perf) == pytest.approx((140.0 + 185.0) / 2.0)
+    clear = Track(3, "blue_goal", TrackStatus.CONFIRMED, 220.0, 60.0, 70.0, 30.0, 22.0)
+    assert _unhidden_column(clear, perf) == 220.0
