@@ -162,7 +162,7 @@ class LearnedModules:
         module's first object and orbits it, see :class:`inference.modules.ActionSet`)."""
         if not self.actions.servoed(action):
             return self._twists[action]
-        return Twist(*self.actions.twist_for(action, *servo_target(spec, view)))
+        return Twist(*self.actions.for_module(spec).twist_for(action, *servo_target(spec, view)))
 
     def search_action(self, spec: ModuleSpec, view: SelfView) -> int:
         """For a policy state never met in learning: an allowed action (the first one: approach

@@ -242,7 +242,11 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
         raise ValueError(f"experience must be at least 100 decisions, got {total}")
     rng = module_rng(seed, spec.name)
     A, S = len(actions), spec.n_states
-    mirror = MIRROR if mirror is None else mirror
+    opts = spec.learning
+    mirror = opts.get("mirror", MIRROR) if mirror is None else mirror
+    explore_fraction = opts.get("explore_fraction", EXPLORE_FRACTION)
+    refine_epsilons = tuple(opts.get("refine_epsilons", REFINE_EPSILONS))
+    actions = actions.for_module(spec)
     model = TransitionModel(spec.n_policy_states, A, mirror_maps(spec, actions) if mirror else None)
     counts = np.zeros((S, S + 2), dtype=np.int64)
     t0 = time.perf_counter()
@@ -280,7 +284,7 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
         return s2, vs2, reward, outcome, k, view
 
     with env_factory(spec, actions, rng) as env:
-        budget = int(total * EXPLORE_FRACTION)
+        budget = int(total * explore_fraction)
         while env.decisions < budget:
             episodes += 1
             view = env.reset()
@@ -294,9 +298,9 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
                 if outcome is not None:
                     break
         q, policy, visits = model.solve(spec.discount)
-        rounds = len(REFINE_EPSILONS)
-        for k_round, eps in enumerate(REFINE_EPSILONS):
-            budget = int(total * (EXPLORE_FRACTION + (1 - EXPLORE_FRACTION) * (k_round + 1) / rounds))
+        rounds = len(refine_epsilons)
+        for k_round, eps in enumerate(refine_epsilons):
+            budget = int(total * (explore_fraction + (1 - explore_fraction) * (k_round + 1) / rounds))
             if k_round == rounds - 1:
                 budget = total
             while env.decisions < budget:

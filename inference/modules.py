@@ -26,7 +26,7 @@ from __future__ import annotations
 import bisect
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from inference.view import SelfView
@@ -94,6 +94,8 @@ class ModuleSpec:
     policy: tuple[StateVariable, ...] = ()
     experience: int = 10000
     max_steps: int = 100
+    learning: dict = field(default_factory=dict)
+    unseen_search: tuple[float, ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -117,7 +119,9 @@ class ModuleSpec:
     def to_dict(self) -> dict:
         return {"name": self.name, "variables": [v.to_dict() for v in self.variables],
                 "policy": [v.to_dict() for v in self.policy], "reward": dict(self.reward),
-                "discount": self.discount, "experience": self.experience, "max_steps": self.max_steps}
+                "discount": self.discount, "experience": self.experience, "max_steps": self.max_steps,
+                **({"learning": dict(self.learning)} if self.learning else {}),
+                **({"unseen_search": list(self.unseen_search)} if self.unseen_search else {})}
 
     @staticmethod
     def from_dict(d: dict, where: str = "module") -> "ModuleSpec":
@@ -169,6 +173,13 @@ class ActionSet:
 
     def searches(self, action: int) -> bool:
         return bool(self.search[action]) if self.search else False
+
+    def for_module(self, spec: "ModuleSpec") -> "ActionSet":
+        """This action set as one module acts with it: the module's own ``unseen_search``, if it
+        sets one, replaces the action set's."""
+        if spec.unseen_search and spec.unseen_search != self.unseen_search:
+            return replace(self, unseen_search=tuple(spec.unseen_search))
+        return self
 
     def servoed(self, action: int) -> bool:
         """Whether the action's twist depends on the view (servo, orbit or search)."""
@@ -373,7 +384,8 @@ def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
     if not isinstance(name, str) or not name:
         raise ModuleSpecError(f"{where}.name: expected a module name")
     where = f"module {name}"
-    unknown = set(t) - {"name", "variables", "policy", "reward", "discount", "experience", "max_steps"}
+    unknown = set(t) - {"name", "variables", "policy", "reward", "discount", "experience", "max_steps", "learning",
+                        "unseen_search"}
     if unknown:
         raise ModuleSpecError(f"{where}: unknown key {sorted(unknown)[0]!r}")
     variables = tuple(_variable(v, bins, f"{where}.variables[{i}]", VALUE_KINDS)
@@ -397,7 +409,42 @@ def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
     for key, val in (("experience", experience), ("max_steps", max_steps)):
         if isinstance(val, bool) or not isinstance(val, int) or val < 1:
             raise ModuleSpecError(f"{where}.{key}: expected a positive integer, got {val!r}")
-    return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps)
+    learning = _learning_options(t.get("learning", {}), where)
+    unseen = t.get("unseen_search", [])
+    try:
+        unseen_t = tuple(float(c) for c in unseen)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{where}.unseen_search: expected [vx, vy, wz] numbers") from None
+    if unseen_t and (len(unseen_t) != 3 or not all(math.isfinite(c) for c in unseen_t)):
+        raise ModuleSpecError(f"{where}.unseen_search: expected one finite [vx, vy, wz] triple")
+    return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps, learning, unseen_t)
+
+
+def _learning_options(d, where: str) -> dict:
+    """A module's optional ``learning`` table: ``mirror`` (bool), ``explore_fraction`` (0..1),
+    ``refine_epsilons`` (list of epsilons in [0, 1]); see inference.learning.learn_module."""
+    if not isinstance(d, dict):
+        raise ModuleSpecError(f"{where}.learning: expected a table")
+    unknown = set(d) - {"mirror", "explore_fraction", "refine_epsilons"}
+    if unknown:
+        raise ModuleSpecError(f"{where}.learning: unknown key {sorted(unknown)[0]!r}")
+    out = {}
+    if "mirror" in d:
+        if not isinstance(d["mirror"], bool):
+            raise ModuleSpecError(f"{where}.learning.mirror: expected true or false")
+        out["mirror"] = d["mirror"]
+    if "explore_fraction" in d:
+        f = d["explore_fraction"]
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f < 1.0:
+            raise ModuleSpecError(f"{where}.learning.explore_fraction: expected a number in (0, 1)")
+        out["explore_fraction"] = float(f)
+    if "refine_epsilons" in d:
+        e = d["refine_epsilons"]
+        if (not isinstance(e, list) or not e
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 <= x <= 1.0 for x in e)):
+            raise ModuleSpecError(f"{where}.learning.refine_epsilons: expected a non-empty list of numbers in [0, 1]")
+        out["refine_epsilons"] = [float(x) for x in e]
+    return out
 
 
 def _parse(path: Path) -> dict:

@@ -209,3 +209,25 @@ def test_artifact_against_other_toml_refused(tmp_path):
     p = _write_toml(tmp_path, lambda s: s.replace("theta = [-0.35, -0.10, 0.10, 0.35]", "theta = [-0.4, -0.10, 0.10, 0.4]"))
     with pytest.raises(ArtifactError, match="ShootYellow"):
         load_artifact(None, p)
+
+
+def test_per_module_learning_options_and_unseen_search(tmp_path):
+    from inference.modules import load_action_set
+
+    opts = ('learning = { mirror = true, explore_fraction = 0.3, refine_epsilons = [0.3, 0.1] }\n'
+            'unseen_search = [0.4, 0.0, 1.2]\n')
+    p = _write_toml(tmp_path, lambda s: s.replace("max_steps = 100\n", "max_steps = 100\n" + opts, 1))
+    specs = load_module_specs(p)
+    (spec,) = [s for s in specs if s.learning]
+    other = specs[0] if specs[0] is not spec else specs[1]
+    assert spec.learning == {"mirror": True, "explore_fraction": 0.3, "refine_epsilons": [0.3, 0.1]}
+    acts = load_action_set(p)
+    assert acts.for_module(spec).unseen_search == (0.4, 0.0, 1.2)
+    assert acts.for_module(other) is acts  # a module without its own keeps the set's
+    assert "learning" not in other.to_dict()  # unset: the artifact's spec check is unchanged
+    for bad, key in (("learning = { mirror = 1 }\n", "learning.mirror"), ("learning = { speed = 2 }\n", "learning"),
+                     ("learning = { refine_epsilons = [1.5] }\n", "learning.refine_epsilons"),
+                     ("unseen_search = [0.4]\n", "unseen_search")):
+        p = _write_toml(tmp_path, lambda s, bad=bad: s.replace("max_steps = 100\n", "max_steps = 100\n" + bad, 1))
+        with pytest.raises(ModuleSpecError, match=key):
+            load_module_specs(p)
