@@ -28,7 +28,9 @@ module's first object is in view, search while it is lost).
    states** (Table 1's variables) per decision, into success and failure: the on-policy model
    P(s'|s) over value states.
 4. **V over value states** = policy evaluation of the learned policy on that aggregated on-policy
-   model: V = p_success * r + gamma * P V (solved exactly). This is the V that inference looks up:
+   model: V = p_success * r + gamma * P V (solved exactly), the model with ``value_prior_failures``
+   (``modules.toml``) pseudo-transitions per state into failure, so that a state seen once does not
+   claim certainty (:func:`evaluate_value_states`). This is the V that inference looks up:
    it depends only on what an outside observer can estimate, and it is highest where success is
    near (the "mountain" of Fig. 3).
 
@@ -207,18 +209,28 @@ def mirror_maps(spec: ModuleSpec, actions: ActionSet) -> tuple[np.ndarray, np.nd
     return smap, np.asarray(amap, dtype=np.int64), unknown
 
 
-def evaluate_value_states(counts: np.ndarray, reward: float, discount: float) -> np.ndarray:
+def evaluate_value_states(counts: np.ndarray, reward: float, discount: float,
+                          prior_failures: float = 0.0) -> np.ndarray:
     """Policy evaluation on the aggregated on-policy model over value states.
 
     ``counts`` (S, S + 2): transitions s -> s' (first S columns), s -> success, s -> failure.
-    V(s) = p_success(s) * reward + discount * sum_s' P(s'|s) V(s'); states never visited get 0."""
+    V(s) = p_success(s) * reward + discount * sum_s' P(s'|s) V(s'); states never visited get 0.
+
+    ``prior_failures`` k >= 0: a Dirichlet prior of k pseudo-transitions per visited state into
+    failure, p_success = n_success / (n + k) and P(s'|s) = n(s -> s') / (n + k). Why: with the
+    maximum-likelihood model (k = 0) a state visited once whose one transition happened to
+    succeed claims V = reward, tying the real peak of the mountain; with k = 1 it gets reward / 2,
+    while a state seen a few hundred times moves by well under 1 %. Never-visited states stay 0."""
+    if not (math.isfinite(prior_failures) and prior_failures >= 0):
+        raise ValueError(f"prior_failures must be a finite number >= 0, got {prior_failures!r}")
     S = counts.shape[0]
     n = counts.sum(axis=1).astype(np.float64)
     seen = n > 0
+    den = n[seen] + float(prior_failures)
     p = np.zeros((S, S))
-    p[seen] = counts[seen, :S] / n[seen, None]
+    p[seen] = counts[seen, :S] / den[:, None]
     p_success = np.zeros(S)
-    p_success[seen] = counts[seen, S] / n[seen]
+    p_success[seen] = counts[seen, S] / den
     return np.linalg.solve(np.eye(S) - discount * p, p_success * reward)
 
 
@@ -328,7 +340,7 @@ def learn_module(spec: ModuleSpec, actions: ActionSet, seed: int, experience: in
                     "time_step": float(getattr(getattr(env, "world", None), "time_step", 0.0))}
     if progress is not None and decisions > reported:
         progress(decisions - reported)
-    v = evaluate_value_states(counts, spec.reward["value"], spec.discount)
+    v = evaluate_value_states(counts, spec.reward["value"], spec.discount, spec.value_prior_failures)
     seconds = time.perf_counter() - t0
     rate = onpolicy[0] / onpolicy[1] if onpolicy[1] else 0.0
     log.info("%s: %d decisions, %d episodes, on-policy success %.2f, %.1f s", spec.name, decisions, episodes, rate, seconds)

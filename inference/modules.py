@@ -96,6 +96,9 @@ class ModuleSpec:
     max_steps: int = 100
     learning: dict = field(default_factory=dict)
     unseen_search: tuple[float, ...] = ()
+    # k pseudo-transitions per value state into failure in V's model (inference.learning.
+    # evaluate_value_states); set for every module by the file's global ``value_prior_failures``
+    value_prior_failures: float = 0.0
 
     @property
     def n_states(self) -> int:
@@ -121,7 +124,8 @@ class ModuleSpec:
                 "policy": [v.to_dict() for v in self.policy], "reward": dict(self.reward),
                 "discount": self.discount, "experience": self.experience, "max_steps": self.max_steps,
                 **({"learning": dict(self.learning)} if self.learning else {}),
-                **({"unseen_search": list(self.unseen_search)} if self.unseen_search else {})}
+                **({"unseen_search": list(self.unseen_search)} if self.unseen_search else {}),
+                **({"value_prior_failures": self.value_prior_failures} if self.value_prior_failures else {})}
 
     @staticmethod
     def from_dict(d: dict, where: str = "module") -> "ModuleSpec":
@@ -385,7 +389,7 @@ def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
         raise ModuleSpecError(f"{where}.name: expected a module name")
     where = f"module {name}"
     unknown = set(t) - {"name", "variables", "policy", "reward", "discount", "experience", "max_steps", "learning",
-                        "unseen_search"}
+                        "unseen_search", "value_prior_failures"}
     if unknown:
         raise ModuleSpecError(f"{where}: unknown key {sorted(unknown)[0]!r}")
     variables = tuple(_variable(v, bins, f"{where}.variables[{i}]", VALUE_KINDS)
@@ -417,7 +421,17 @@ def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
         raise ModuleSpecError(f"{where}.unseen_search: expected [vx, vy, wz] numbers") from None
     if unseen_t and (len(unseen_t) != 3 or not all(math.isfinite(c) for c in unseen_t)):
         raise ModuleSpecError(f"{where}.unseen_search: expected one finite [vx, vy, wz] triple")
-    return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps, learning, unseen_t)
+    prior = _prior_failures(t.get("value_prior_failures", 0.0), f"{where}.value_prior_failures")
+    return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps, learning, unseen_t,
+                      prior)
+
+
+def _prior_failures(k, where: str) -> float:
+    """``value_prior_failures``: a finite number of pseudo-transitions >= 0 (0: the maximum-likelihood
+    model)."""
+    if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or not 0 <= k <= 1000:
+        raise ModuleSpecError(f"{where}: expected a number of pseudo-transitions in [0, 1000], got {k!r}")
+    return float(k)
 
 
 def _learning_options(d, where: str) -> dict:
@@ -465,7 +479,9 @@ def load_module_specs(path: str | Path | None = None) -> list[ModuleSpec]:
     modules = doc.get("module")
     if not isinstance(modules, list) or not modules:
         raise ModuleSpecError(f"{path}: no [[module]] tables")
-    specs = [_spec_from_table(m, bins, f"{path}: module[{i}]") for i, m in enumerate(modules)]
+    prior = _prior_failures(doc.get("value_prior_failures", 0.0), f"{path}: value_prior_failures")
+    specs = [_spec_from_table({"value_prior_failures": prior, **m} if isinstance(m, dict) else m, bins,
+                              f"{path}: module[{i}]") for i, m in enumerate(modules)]
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ModuleSpecError(f"{path}: duplicate module names in {names}")

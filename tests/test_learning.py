@@ -37,6 +37,33 @@ def test_policy_evaluation_on_value_states():
 
 
 @pytest.mark.timeout(10)
+def test_the_failure_prior_halves_a_once_seen_success_and_barely_moves_a_well_visited_state():
+    rng = np.random.default_rng(3)
+    counts = rng.integers(0, 50, size=(6, 8))
+    counts[4] = 0  # never visited
+    counts[5] = 0
+    counts[5, 6] = 1  # visited once, straight into success
+    # k = 0 is the maximum-likelihood model exactly (bit for bit).
+    assert np.array_equal(evaluate_value_states(counts, 1.0, 0.9, 0.0), evaluate_value_states(counts, 1.0, 0.9))
+    n = counts.sum(axis=1)
+    ml = evaluate_value_states(counts, 2.0, 0.9)
+    for k in (1.0, 2.0, 0.5):
+        v = evaluate_value_states(counts, 2.0, 0.9, k)
+        assert v[5] == pytest.approx(2.0 / (1 + k))  # one success: reward / (1 + k)
+        assert v[4] == 0.0
+        assert np.all(v[:4] <= ml[:4] + 1e-12)  # pseudo-failures only ever lower V
+    # A well-visited state: the prior moves it by about k / n of its value.
+    big = counts * 100
+    v1 = evaluate_value_states(big, 1.0, 0.9, 1.0)
+    v0 = evaluate_value_states(big, 1.0, 0.9)
+    seen = n[:4] > 0
+    assert np.all(np.abs(v1[:4] - v0[:4])[seen] <= 0.02 * np.abs(v0[:4])[seen] + 1e-12)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="prior_failures"):
+            evaluate_value_states(counts, 1.0, 0.9, bad)
+
+
+@pytest.mark.timeout(10)
 def test_shipped_values_are_a_mountain_highest_at_the_goal():
     m = load_artifact()
     v = m.value_table("GoToBall")  # bins 0 (far) .. 5 (near), 6 out of sight

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from inference.artifact import FORMAT_VERSION, SHIPPED_PATH, ArtifactError, load_artifact
-from inference.modules import (MODULE_NAMES, ModuleSpecError, StateVariable, decode, encode, load_action_set,
+from inference.modules import (MODULE_NAMES, ModuleSpec, ModuleSpecError, StateVariable, decode, encode, load_action_set,
                                load_module_specs, policy_state, spec_by_name, value_state)
 from inference.view import ObjectView, SelfView
 from robot.camera_model import CameraMount, Intrinsics, floor_row
@@ -230,4 +230,16 @@ def test_per_module_learning_options_and_unseen_search(tmp_path):
                      ("unseen_search = [0.4]\n", "unseen_search")):
         p = _write_toml(tmp_path, lambda s, bad=bad: s.replace("max_steps = 100\n", "max_steps = 100\n" + bad, 1))
         with pytest.raises(ModuleSpecError, match=key):
+            load_module_specs(p)
+
+
+def test_value_prior_failures_is_global_validated_and_recorded(tmp_path):
+    p = _write_toml(tmp_path, lambda s: s.replace("format = 1\n", "format = 1\nvalue_prior_failures = 2\n", 1))
+    specs = load_module_specs(p)
+    assert all(s.value_prior_failures == 2.0 for s in specs)
+    assert specs[0].to_dict()["value_prior_failures"] == 2.0  # in the artifact's metadata
+    assert ModuleSpec.from_dict(specs[0].to_dict()) == specs[0]
+    for bad in ("-1", "true", '"one"', "nan", "1e9"):
+        p = _write_toml(tmp_path, lambda s, bad=bad: s.replace("format = 1\n", f"format = 1\nvalue_prior_failures = {bad}\n", 1))
+        with pytest.raises(ModuleSpecError, match="value_prior_failures"):
             load_module_specs(p)
