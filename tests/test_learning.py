@@ -107,6 +107,19 @@ def test_relearning_from_the_shipped_seed_reproduces_it_exactly():
 
 
 @pytest.mark.timeout(10)
+def test_the_shipped_artifact_was_learned_with_the_recipes_of_modules_toml():
+    # The exact re-learning above covers GoToBall; the passes' own recipe (learning options,
+    # unseen search) and V's failure prior are recorded per module in the artifact's metadata and
+    # must be the ones modules.toml asks for, so `intentbot learn` from a clean clone rebuilds them.
+    shipped = load_artifact()
+    recorded = {m["name"]: m for m in shipped.meta["modules"]}
+    for spec in load_module_specs():
+        assert recorded[spec.name] == spec.to_dict(), spec.name
+        assert recorded[spec.name].get("learning", {}) == spec.learning, spec.name
+        assert recorded[spec.name].get("value_prior_failures", 0.0) == spec.value_prior_failures, spec.name
+
+
+@pytest.mark.timeout(10)
 def test_learn_and_bench_commands_have_help(capsys):
     parser = build_parser()
     for argv in (["learn", "--help"], ["bench", "modules", "--help"]):

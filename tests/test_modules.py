@@ -216,7 +216,11 @@ def test_per_module_learning_options_and_unseen_search(tmp_path):
 
     opts = ('learning = { mirror = true, explore_fraction = 0.3, refine_epsilons = [0.3, 0.1] }\n'
             'unseen_search = [0.4, 0.0, 1.2]\n')
-    p = _write_toml(tmp_path, lambda s: s.replace("max_steps = 100\n", "max_steps = 100\n" + opts, 1))
+    def put(src, extra):  # the shipped file's own options out first, then only GoToBall's
+        src = re.sub(r"(?m)^(learning|unseen_search) = .*\n", "", src)
+        return src.replace("max_steps = 100\n", "max_steps = 100\n" + extra, 1)
+
+    p = _write_toml(tmp_path, lambda s: put(s, opts))
     specs = load_module_specs(p)
     (spec,) = [s for s in specs if s.learning]
     other = specs[0] if specs[0] is not spec else specs[1]
@@ -228,18 +232,22 @@ def test_per_module_learning_options_and_unseen_search(tmp_path):
     for bad, key in (("learning = { mirror = 1 }\n", "learning.mirror"), ("learning = { speed = 2 }\n", "learning"),
                      ("learning = { refine_epsilons = [1.5] }\n", "learning.refine_epsilons"),
                      ("unseen_search = [0.4]\n", "unseen_search")):
-        p = _write_toml(tmp_path, lambda s, bad=bad: s.replace("max_steps = 100\n", "max_steps = 100\n" + bad, 1))
+        p = _write_toml(tmp_path, lambda s, bad=bad: put(s, bad))
         with pytest.raises(ModuleSpecError, match=key):
             load_module_specs(p)
 
 
 def test_value_prior_failures_is_global_validated_and_recorded(tmp_path):
-    p = _write_toml(tmp_path, lambda s: s.replace("format = 1\n", "format = 1\nvalue_prior_failures = 2\n", 1))
+    def put(src, k):
+        src = re.sub(r"(?m)^value_prior_failures = .*\n", "", src)
+        return src.replace("format = 1\n", f"format = 1\nvalue_prior_failures = {k}\n", 1)
+
+    p = _write_toml(tmp_path, lambda s: put(s, 2))
     specs = load_module_specs(p)
     assert all(s.value_prior_failures == 2.0 for s in specs)
     assert specs[0].to_dict()["value_prior_failures"] == 2.0  # in the artifact's metadata
     assert ModuleSpec.from_dict(specs[0].to_dict()) == specs[0]
     for bad in ("-1", "true", '"one"', "nan", "1e9"):
-        p = _write_toml(tmp_path, lambda s, bad=bad: s.replace("format = 1\n", f"format = 1\nvalue_prior_failures = {bad}\n", 1))
+        p = _write_toml(tmp_path, lambda s, bad=bad: put(s, bad))
         with pytest.raises(ModuleSpecError, match="value_prior_failures"):
             load_module_specs(p)
