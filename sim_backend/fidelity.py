@@ -217,3 +217,55 @@ def mean_rate(d: dict) -> float | None:
     """Frame-weighted mean agreement over a dict of Tally."""
     n = sum(t.n for t in d.values())
     return sum(t.hits for t in d.values()) / n if n else None
+
+
+class TrueViewProbe(FidelityProbe):
+    """A :class:`FidelityProbe` that also runs a second proposed engine on the performer's TRUE
+    view (an oracle estimator: what the method would answer with a perfect estimate of what the
+    performer sees, over the objects the observer itself tracks that frame). Comparing its
+    answers (``true_answers``) with the real engine's separates the trials the ESTIMATE loses
+    from those in which the performer's own view shows no intention (measured, ShootBlueGoal1
+    seeds 0-19, rendered: the four trials in which the learned performer orbits its ball and
+    never shoots, 1, 13, 14, 17, are lost with the true view too on 1, 13 and 14).
+
+    ``engine_factory()`` builds the oracle's :class:`inference.intention.IntentionEngine` (the
+    same modules and parameters as the real one). Read-only on the trial."""
+
+    def __init__(self, specs, mount, intr, engine_factory):
+        super().__init__(specs, mount, intr)
+        self.oracle_engine = engine_factory()
+        self.true_answers: list = []
+
+    def __call__(self, state, tracks, engine, baseline) -> None:
+        super().__call__(state, tracks, engine, baseline)
+        true = self._true_prev
+        seen = frozenset(n for n in SEEN_OBJECTS
+                         if any(t.name == n and t.status.value in ("confirmed", "coasting") for t in tracks.tracks))
+
+        def oracle_estimate(frame, performer, est):
+            # The oracle's estimator returns the performer's true view (diagnostic only).
+            est.last_observed, est.last_view = seen, true
+            return true
+
+        for r in self.oracle_engine.robots.values():
+            r.estimator.estimate = lambda f, p, _e=r.estimator: oracle_estimate(f, p, _e)
+        ests = self.oracle_engine.step(tracks)
+        for r in self.oracle_engine.robots.values():  # a robot born this frame used the real one
+            r.estimator.estimate = lambda f, p, _e=r.estimator: oracle_estimate(f, p, _e)
+        self.true_answers.append(min(ests, key=lambda e: e.track_id).intention if ests else None)
+
+
+def trial_true_view(scenario, seed: int, camera: str = "geometric", modules=None) -> tuple:
+    """Run one trial of ``scenario``; return (the real engine's final answer, the true-view
+    oracle's final answer, the oracle's per-frame answers)."""
+    from inference.artifact import load_artifact
+    from inference.intention import IntentionEngine
+    from robot.config import load_config
+    from sim_backend.scenario import run_trial
+
+    cfg = load_config()
+    modules = modules if modules is not None else load_artifact()
+    probe = TrueViewProbe(modules.specs, cfg.mount(), cfg.intrinsics(),
+                          lambda: IntentionEngine(modules, beta=cfg.inference.beta, mount=cfg.mount(), intr=cfg.intrinsics()))
+    res = run_trial(scenario, seed, camera=camera, modules=modules, config=cfg, probe=probe)
+    return res.methods["value"].final, (probe.true_answers[-1] if probe.true_answers else None), probe.true_answers

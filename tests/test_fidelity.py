@@ -76,3 +76,23 @@ def test_transition_score_counts_only_changes_and_unvisited_rows_say_nothing():
         assert sc.observe(k * 0.2, {"A": 3})[0] is None
     sc.observe(4.0, {"A": 0})
     assert sc.observe(4.2, {"A": 1})[0] == "A"
+
+
+@pytest.mark.timeout(20)
+def test_true_view_oracle_engine_reads_the_performers_true_view():
+    """The oracle engine is fed the performer's TRUE view (not the observer's estimate): its
+    estimator's last view is the probe's true view, it answers every frame, and on a clean
+    smooth shot it names the shot."""
+    from inference.intention import IntentionEngine
+    from sim_backend.fidelity import TrueViewProbe
+    from sim_backend.scenario import run_trial
+
+    cfg, modules = load_config(), load_artifact()
+    sc = dict(table2_scenarios())["ShootBlueGoal2"]
+    probe = TrueViewProbe(modules.specs, cfg.mount(), cfg.intrinsics(),
+                          lambda: IntentionEngine(modules, beta=cfg.inference.beta, mount=cfg.mount(), intr=cfg.intrinsics()))
+    res = run_trial(sc, 0, camera="geometric", modules=modules, config=cfg, probe=probe)
+    assert len(probe.true_answers) == len(probe.oracle_answers) > 0  # one answer a frame
+    r = probe.oracle_engine.robots[min(probe.oracle_engine.robots)]
+    assert r.estimator.last_view is probe._true_prev
+    assert probe.true_answers[-1] == sc.truth
