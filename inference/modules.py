@@ -414,16 +414,22 @@ def _spec_from_table(t: dict, bins: dict, where: str) -> ModuleSpec:
         if isinstance(val, bool) or not isinstance(val, int) or val < 1:
             raise ModuleSpecError(f"{where}.{key}: expected a positive integer, got {val!r}")
     learning = _learning_options(t.get("learning", {}), where)
-    unseen = t.get("unseen_search", [])
-    try:
-        unseen_t = tuple(float(c) for c in unseen)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f"{where}.unseen_search: expected [vx, vy, wz] numbers") from None
-    if unseen_t and (len(unseen_t) != 3 or not all(math.isfinite(c) for c in unseen_t)):
-        raise ModuleSpecError(f"{where}.unseen_search: expected one finite [vx, vy, wz] triple")
+    unseen_t = _unseen_search(t.get("unseen_search", []), f"{where}.unseen_search")
     prior = _prior_failures(t.get("value_prior_failures", 0.0), f"{where}.value_prior_failures")
     return ModuleSpec(name, variables, reward, float(discount), policy, experience, max_steps, learning, unseen_t,
                       prior)
+
+
+def _unseen_search(value, key: str) -> tuple[float, ...]:
+    """A validated ``unseen_search`` twist (vx, vy in m/s, wz in rad/s, robot frame): () when unset,
+    else one finite triple; ``key`` names it in the error."""
+    try:
+        twist = tuple(float(c) for c in value)
+    except (TypeError, ValueError):
+        raise ModuleSpecError(f"{key}: expected [vx, vy, wz] numbers") from None
+    if twist and (len(twist) != 3 or not all(math.isfinite(c) for c in twist)):
+        raise ModuleSpecError(f"{key}: expected one finite [vx, vy, wz] triple")
+    return twist
 
 
 def _prior_failures(k, where: str) -> float:
@@ -529,13 +535,7 @@ def load_action_set(path: str | Path | None = None) -> ActionSet:
     min_hold = a.get("min_hold", 1)
     if isinstance(min_hold, bool) or not isinstance(min_hold, int) or not 1 <= min_hold <= 50:
         raise ModuleSpecError(f"{path}: actions.min_hold: expected decisions in 1..50, got {min_hold!r}")
-    unseen = a.get("unseen_search", [])
-    try:
-        unseen_t = tuple(float(c) for c in unseen)
-    except (TypeError, ValueError):
-        raise ModuleSpecError(f"{path}: actions.unseen_search: expected [vx, vy, wz] numbers") from None
-    if unseen_t and (len(unseen_t) != 3 or not all(math.isfinite(c) for c in unseen_t)):
-        raise ModuleSpecError(f"{path}: actions.unseen_search: expected one finite [vx, vy, wz] triple")
+    unseen_t = _unseen_search(a.get("unseen_search", []), f"{path}: actions.unseen_search")
     act = ActionSet(tuple(str(n) for n in names), tw, float(period), servo_t, orbit_t, tuple(when), search_t, min_hold,
                     unseen_t)
     if when and not (act.allowed(True) and act.allowed(False)):
