@@ -226,6 +226,272 @@ def _view(intr: Intrinsics) -> tuple[tuple[tuple[float, float, float], ...], np.
     return tuple(planes), fxy, cxy
 
 
+def _silhouettes_numpy(uv: np.ndarray, order: np.ndarray, lo_u: float, hi_u: float, lo_v: float,
+                       hi_v: float) -> tuple[list, list, dict]:
+    """The silhouettes in arrays (the code before :func:`_silhouettes`): per object the box
+    [umin, umax, vmin, vmax, area, cu, cv] (px, px^2; None when wholly outside the image rectangle
+    (lo_u, hi_u) x (lo_v, hi_v)), whether it lies wholly inside, and the clipped polygons of those
+    cut by the border (u, v) arrays, by object."""
+    n_obj = uv.shape[0]
+    hull = uv[_ROWS[n_obj] if n_obj < len(_ROWS) else np.arange(n_obj)[:, None], order]
+    hnext = hull[:, _NEXT_M]
+    cross = hull[:, :, 0] * hnext[:, :, 1] - hnext[:, :, 0] * hull[:, :, 1]
+    table = np.concatenate([hull.min(axis=1), hull.max(axis=1), cross.sum(axis=1)[:, None],
+                            ((hull + hnext) * cross[:, :, None]).sum(axis=1)], axis=1).tolist()
+    box: list[list[float] | None] = [None] * n_obj  # umin, umax, vmin, vmax, area, cu, cv
+    inside = [False] * n_obj
+    border: list[int] = []
+    for i, (umin, vmin, umax, vmax, a2, mu, mv) in enumerate(table):
+        if umin >= lo_u and umax <= hi_u and vmin >= lo_v and vmax <= hi_v:
+            inside[i] = True
+            if a2 != 0.0:
+                box[i] = [umin, umax, vmin, vmax, abs(a2) * 0.5, mu / (3.0 * a2), mv / (3.0 * a2)]
+            else:
+                box[i] = [umin, umax, vmin, vmax, 0.0, math.nan, math.nan]
+        elif umax > lo_u and umin < hi_u and vmax > lo_v and vmin < hi_v:
+            border.append(i)
+    polys = {}
+    if border:  # only silhouettes cut by the border need clipping, only at the sides they cross
+        pu, pv = hull[border, :, 0], hull[border, :, 1]
+        for axis, bound, below in ((0, lo_u, False), (0, hi_u, True), (1, lo_v, False), (1, hi_v, True)):
+            c = pu if axis == 0 else pv
+            if (c > bound).any() if below else (c < bound).any():
+                pu, pv = _clip_half(pu, pv, axis, bound, below)
+        area, cu, cv = _shoelace(pu, pv)
+        clipped = np.stack([pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1), area, cu, cv], axis=1).tolist()
+        for k, i in enumerate(border):
+            box[i] = clipped[k]
+            polys[i] = (pu[k], pv[k])
+    return box, inside, polys
+
+
+# --- the silhouettes in plain floats -----------------------------------------------------------
+# A hull or clipped polygon of a few dozen points costs less in python floats than in numpy calls
+# on tiny arrays, but learning must stay bit for bit what it was with the array code
+# (:func:`_silhouettes_numpy`, still used for frames with a non-finite sample). So the float path
+# performs the very same IEEE operations on the same values in the same order:
+# - a polygon is kept in run-length form, parallel lists u, v (px) and count: ``count``
+#   consecutive positions of the array code's vertex array hold that point. Edges inside a run
+#   have zero length: they cannot cross a clipping line and their shoelace terms are exactly 0.
+# - sums over a polygon's edges are the ones numpy takes: pairwise (numpy's ``pairwise_sum``: 8
+#   accumulators by position modulo 8 in blocks of at most 128 positions, blocks halved
+#   recursively) for 2-D reductions, a running sum for the 3-D one of the hull table. Zero terms
+#   are left out: adding an exact zero changes no sum (up to the sign of an all-zero total, whose
+#   object has no area and is not seen).
+
+
+def _hull_runs(us: list, vs: list, order: list) -> tuple[list, list, list]:
+    """Run-length form (u, v, count lists) of the hull whose k-th vertex is sample ``order[k]``
+    of the samples (``us``, ``vs``) (px), from position 0 on."""
+    hu, hv, hm = [], [], []
+    prev = -1
+    for j in order:
+        if j == prev:
+            hm[-1] += 1
+        else:
+            hu.append(us[j])
+            hv.append(vs[j])
+            hm.append(1)
+            prev = j
+    return hu, hv, hm
+
+
+def _clip_runs(us: list, vs: list, ms: list, axis: int, bound: float,
+               keep_below: bool) -> tuple[list, list, list]:
+    """:func:`_clip_half` of one polygon in run-length form: the same vertex array (twice the
+    positions), as runs."""
+    cs = us if axis == 0 else vs
+    dps = [c - bound for c in cs] if keep_below else [-(c - bound) for c in cs]  # sign * (c - bound)
+    if not max(dps) > 0.0:  # no vertex outside: every vertex kept, twice
+        return us, vs, [m + m for m in ms]
+    r = len(dps)
+    outs = [d > 0.0 for d in dps]
+    nxt = outs[1:] + outs[:1]
+    crossing = [k for k in range(r) if outs[k] != nxt[k]]
+    cuts = {}
+    for k in crossing:
+        k1 = k + 1 if k + 1 < r else 0
+        dp = dps[k]
+        t = dp / (dp - dps[k1])
+        u, v = us[k], vs[k]
+        cuts[k] = (u + t * (us[k1] - u), v + t * (vs[k1] - v))
+    if crossing:
+        fu, fv = cuts[crossing[0]]
+    else:  # wholly outside: the array code's first crossing is position 0, with t = 0
+        k1 = 0 if ms[0] > 1 else 1 % r
+        fu, fv = us[0] + 0.0 * (us[k1] - us[0]), vs[0] + 0.0 * (vs[k1] - vs[0])
+    ou, ov, om = [], [], []
+    merge = False  # the last run written is (fu, fv) standing in for outside vertices
+    for k in range(r):
+        m2 = ms[k] + ms[k]
+        cut = cuts.get(k)
+        if cut is not None:
+            m2 -= 1
+        if outs[k]:
+            if merge:
+                om[-1] += m2
+            else:
+                ou.append(fu)
+                ov.append(fv)
+                om.append(m2)
+                merge = True
+        else:
+            ou.append(us[k])
+            ov.append(vs[k])
+            om.append(m2)
+            merge = False
+        if cut is not None:
+            ou.append(cut[0])
+            ov.append(cut[1])
+            om.append(1)
+            merge = False
+    return ou, ov, om
+
+
+def _pairwise3(terms: list, lo: int, n: int) -> tuple[float, float, float]:
+    """numpy's pairwise sum, over positions [lo, lo + n), of each of the three sums of
+    ``terms`` [(position, a, b, c), ...] (position order)."""
+    if n < 8:
+        a = b = c = 0.0
+        for _, x, y, z in terms:
+            a += x
+            b += y
+            c += z
+        return a, b, c
+    if n <= 128:
+        tail = lo + n - n % 8
+        a8, b8, c8 = [0.0] * 8, [0.0] * 8, [0.0] * 8
+        rest = []
+        for t in terms:
+            p = t[0]
+            if p < tail:
+                j = (p - lo) & 7
+                a8[j] += t[1]
+                b8[j] += t[2]
+                c8[j] += t[3]
+            else:
+                rest.append(t)
+        a = ((a8[0] + a8[1]) + (a8[2] + a8[3])) + ((a8[4] + a8[5]) + (a8[6] + a8[7]))
+        b = ((b8[0] + b8[1]) + (b8[2] + b8[3])) + ((b8[4] + b8[5]) + (b8[6] + b8[7]))
+        c = ((c8[0] + c8[1]) + (c8[2] + c8[3])) + ((c8[4] + c8[5]) + (c8[6] + c8[7]))
+        for _, x, y, z in rest:
+            a += x
+            b += y
+            c += z
+        return a, b, c
+    n2 = n // 2
+    n2 -= n2 % 8
+    mid = lo + n2
+    left = [t for t in terms if t[0] < mid]
+    la, lb, lc = _pairwise3(left, lo, n2)
+    ra, rb, rc = _pairwise3(terms[len(left):], mid, n - n2)
+    return la + ra, lb + rb, lc + rc
+
+
+def _edge_sums(us: list, vs: list, ms: list, n_pos: int, running_moments: bool) -> tuple[float, float, float]:
+    """Shoelace sums of a closed polygon in run-length form over ``n_pos`` positions: sum of
+    cross = u vn - un v (px^2) and of the moments (u + un) cross, (v + vn) cross (px^3), pairwise
+    as numpy sums a 2-D array along its rows; with ``running_moments`` the moments are running
+    sums, as numpy sums the 3-D hull table."""
+    nus, nvs = us[1:] + us[:1], vs[1:] + vs[:1]
+    if n_pos <= 128 and n_pos % 8 == 0:
+        block = n_pos
+    elif n_pos % 96 == 0 and (n_pos // 96) & (n_pos // 96 - 1) == 0:
+        block = 96  # 48 * 2**k positions: halved down to blocks of 96
+    else:  # never in measure (48 * 2**k positions); the general form
+        terms, pos = [], -1
+        for u, v, nu, nv, m in zip(us, vs, nus, nvs, ms):
+            pos += m
+            c = u * nv - nu * v
+            terms.append((pos, c, (u + nu) * c, (v + nv) * c))
+        a2, mu, mv = _pairwise3(terms, 0, n_pos)
+        if running_moments:
+            mu = mv = 0.0
+            for t in terms:
+                mu += t[2]
+                mv += t[3]
+        return a2, mu, mv
+    leaves = n_pos // block
+    sa = [0.0] * (8 * leaves)
+    pos = -1
+    if running_moments:
+        mu = mv = 0.0
+        for u, v, nu, nv, m in zip(us, vs, nus, nvs, ms):
+            pos += m
+            c = u * nv - nu * v
+            sa[pos & 7] += c
+            mu += (u + nu) * c
+            mv += (v + nv) * c
+    else:
+        sb, sc = [0.0] * (8 * leaves), [0.0] * (8 * leaves)
+        for u, v, nu, nv, m in zip(us, vs, nus, nvs, ms):
+            pos += m
+            c = u * nv - nu * v
+            j = ((pos // block) << 3) | (pos & 7)
+            sa[j] += c
+            sb[j] += (u + nu) * c
+            sc[j] += (v + nv) * c
+    out = []
+    for s in ((sa,) if running_moments else (sa, sb, sc)):
+        parts = [((s[j] + s[j + 1]) + (s[j + 2] + s[j + 3])) + ((s[j + 4] + s[j + 5]) + (s[j + 6] + s[j + 7]))
+                 for j in range(0, 8 * leaves, 8)]
+        while len(parts) > 1:  # the halving recursion, bottom up
+            parts = [parts[j] + parts[j + 1] for j in range(0, len(parts), 2)]
+        out.append(parts[0])
+    if running_moments:
+        return out[0], mu, mv
+    return out[0], out[1], out[2]
+
+
+def _ratio(x: float, y: float) -> float:
+    """x / y as numpy divides (IEEE: a zero divisor gives inf or nan, not an exception)."""
+    if y != 0.0:
+        return x / y
+    if x != x or x == 0.0:
+        return math.nan
+    return math.copysign(math.inf, x) * math.copysign(1.0, y)
+
+
+def _silhouettes(us_all: list, vs_all: list, orderl: list, lo_u: float, hi_u: float, lo_v: float,
+                 hi_v: float) -> tuple[list, list, dict]:
+    """:func:`_silhouettes_numpy` in python floats, bit for bit: ``us_all``, ``vs_all`` the (O,
+    N) image samples (px) as lists, ``orderl`` the (O, M) sample index of each hull direction.
+    The clipped polygons come back as (u list, v list) of their vertices without repeats (what
+    the occlusion test needs: repeated points change no containment)."""
+    n_obj = len(orderl)
+    box: list[list[float] | None] = [None] * n_obj  # umin, umax, vmin, vmax, area, cu, cv
+    inside = [False] * n_obj
+    border = []
+    for i in range(n_obj):
+        us, vs, ms = _hull_runs(us_all[i], vs_all[i], orderl[i])
+        umin, umax, vmin, vmax = min(us), max(us), min(vs), max(vs)
+        if umin >= lo_u and umax <= hi_u and vmin >= lo_v and vmax <= hi_v:
+            inside[i] = True
+            a2, mu, mv = _edge_sums(us, vs, ms, _M, True)
+            if a2 != 0.0:
+                box[i] = [umin, umax, vmin, vmax, abs(a2) * 0.5, mu / (3.0 * a2), mv / (3.0 * a2)]
+            else:
+                box[i] = [umin, umax, vmin, vmax, 0.0, math.nan, math.nan]
+        elif umax > lo_u and umin < hi_u and vmax > lo_v and vmin < hi_v:
+            border.append((i, us, vs, ms))
+    polys = {}
+    if border:  # clipped together: a side is clipped when any of them crosses it, as in arrays
+        n_pos = _M
+        for axis, bound, below in ((0, lo_u, False), (0, hi_u, True), (1, lo_v, False), (1, hi_v, True)):
+            if below:
+                crosses = any(max(b[1 + axis]) > bound for b in border)
+            else:
+                crosses = any(min(b[1 + axis]) < bound for b in border)
+            if crosses:
+                border = [(i, *_clip_runs(us, vs, ms, axis, bound, below)) for i, us, vs, ms in border]
+                n_pos *= 2
+        for i, us, vs, ms in border:
+            a2, mu, mv = _edge_sums(us, vs, ms, n_pos, False)
+            box[i] = [min(us), max(us), min(vs), max(vs), abs(a2) * 0.5, _ratio(mu, 3.0 * a2), _ratio(mv, 3.0 * a2)]
+            polys[i] = (us, vs)
+    return box, inside, polys
+
+
 #: Slack (m) of the bounding-sphere early outs: they only drop what the full path drops too.
 _EARLY_OUT_SLACK = 1e-9
 #: Rounding tolerance (px) of the bbox containment test of occlusion.
@@ -363,36 +629,13 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     uv *= fxy
     uv += cxy
     # --- convex hull: the extreme sample in each direction, in angular order
-    hull = uv[_ROWS[n_obj] if n_obj < len(_ROWS) else np.arange(n_obj)[:, None], np.argmax(uv @ _DIRS, axis=1)]
-    hnext = hull[:, _NEXT_M]
-    cross = hull[:, :, 0] * hnext[:, :, 1] - hnext[:, :, 0] * hull[:, :, 1]
-    table = np.concatenate([hull.min(axis=1), hull.max(axis=1), cross.sum(axis=1)[:, None],
-                            ((hull + hnext) * cross[:, :, None]).sum(axis=1)], axis=1).tolist()
-    lo_u, hi_u, lo_v, hi_v = -0.5, intr.width - 0.5, -0.5, intr.height - 0.5
-    box: list[list[float] | None] = [None] * n_obj  # umin, umax, vmin, vmax, area, cu, cv
-    inside = [False] * n_obj
-    border: list[int] = []
-    for i, (umin, vmin, umax, vmax, a2, mu, mv) in enumerate(table):
-        if umin >= lo_u and umax <= hi_u and vmin >= lo_v and vmax <= hi_v:
-            inside[i] = True
-            if a2 != 0.0:
-                box[i] = [umin, umax, vmin, vmax, abs(a2) * 0.5, mu / (3.0 * a2), mv / (3.0 * a2)]
-            else:
-                box[i] = [umin, umax, vmin, vmax, 0.0, math.nan, math.nan]
-        elif umax > lo_u and umin < hi_u and vmax > lo_v and vmin < hi_v:
-            border.append(i)
-    polys = {}
-    if border:  # only silhouettes cut by the border need clipping, only at the sides they cross
-        pu, pv = hull[border, :, 0], hull[border, :, 1]
-        for axis, bound, below in ((0, lo_u, False), (0, hi_u, True), (1, lo_v, False), (1, hi_v, True)):
-            c = pu if axis == 0 else pv
-            if (c > bound).any() if below else (c < bound).any():
-                pu, pv = _clip_half(pu, pv, axis, bound, below)
-        area, cu, cv = _shoelace(pu, pv)
-        clipped = np.stack([pu.min(axis=1), pu.max(axis=1), pv.min(axis=1), pv.max(axis=1), area, cu, cv], axis=1).tolist()
-        for k, i in enumerate(border):
-            box[i] = clipped[k]
-            polys[i] = (pu[k], pv[k])
+    order = np.argmax(uv @ _DIRS, axis=1)
+    bounds = (-0.5, intr.width - 0.5, -0.5, intr.height - 0.5)
+    if math.isfinite(float(uv.sum())):
+        box, inside, polys = _silhouettes(uv[:, :, 0].tolist(), uv[:, :, 1].tolist(), order.tolist(), *bounds)
+    else:  # a sample at infinity: the array code, whose NaN handling the float path lacks
+        box, inside, polys = _silhouettes_numpy(uv, order, *bounds)
+    hull = None  # the hull's vertex arrays, only for the rare occlusion test
     # --- seen: big enough and covering at least one pixel centre
     seen = []
     for i, b in enumerate(box):
@@ -421,7 +664,9 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
             # up to rounding) are the only candidates for wholly hidden.
             if (bi[0] >= bj[0] - _TIE_PX and bi[1] <= bj[1] + _TIE_PX and bi[2] >= bj[2] - _TIE_PX
                     and bi[3] <= bj[3] + _TIE_PX):
-                pu_i, pv_i = polys.get(i) or (hull[i, :, 0], hull[i, :, 1])
+                if hull is None:
+                    hull = uv[_ROWS[n_obj] if n_obj < len(_ROWS) else np.arange(n_obj)[:, None], order]
+                pu_i, pv_i = (np.asarray(c) for c in polys[i]) if i in polys else (hull[i, :, 0], hull[i, :, 1])
                 if _inside_convex(hull[j, :, 0], hull[j, :, 1], pu_i, pv_i):
                     hidden = True
                     break
