@@ -22,7 +22,6 @@ from inference.view import SelfView, view_from_detections
 from robot.camera_model import CameraMount, Intrinsics
 from robot.field import BALL, BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, Pose2D, WorldLayout
 from robot.kinematics import Twist
-from sim_backend.state import WorldState
 
 log = logging.getLogger(__name__)
 
@@ -48,27 +47,40 @@ def bearing(pose: Pose2D, x: float, y: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def _bearing(px: float, py: float, heading: float, x: float, y: float) -> float:
+    """:func:`bearing` from a pose given as floats (m, m, rad)."""
+    a = math.atan2(y - py, x - px) - heading
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
 def task_outcome(spec: ModuleSpec, state, robot: str = ROBOT) -> str | None:
     """"success", "failure" or None for a :class:`~sim_backend.state.WorldState` under a module's
     reward event (ground truth; used for rewards and for judging trials)."""
-    f = state.field
     pose = state.robots[robot]
     bx, by = state.ball
+    return _outcome(spec, state.field, pose.x, pose.y, pose.heading, bx, by, state.teammates)
+
+
+def _outcome(spec: ModuleSpec, f: FieldSpec, px: float, py: float, heading: float, bx: float, by: float,
+             teammates: dict) -> str | None:
+    """:func:`task_outcome` of the robot at (px, py, heading) and the ball at (bx, by) (field frame;
+    m, rad), teammates name -> (x, y) m: what the learning loop checks 6 times a decision, without
+    building a WorldState."""
     event, target = spec.reward["event"], spec.reward.get("target", "")
     if event == "ball_reached":
-        gap = math.hypot(bx - pose.x, by - pose.y) - f.robot_radius - f.ball_radius
-        return "success" if gap < REACH_GAP and abs(bearing(pose, bx, by)) < REACH_BEARING else None
+        gap = math.hypot(bx - px, by - py) - f.robot_radius - f.ball_radius
+        return "success" if gap < REACH_GAP and abs(_bearing(px, py, heading, bx, by)) < REACH_BEARING else None
     if event == "at_goal":
         gx, gy = f.goal_of(target)
-        near = math.hypot(gx - pose.x, gy - pose.y) < AT_GOAL_DISTANCE and abs(pose.x) <= f.length / 2.0
-        return "success" if near and abs(bearing(pose, gx, gy)) < AT_GOAL_BEARING else None
+        near = math.hypot(gx - px, gy - py) < AT_GOAL_DISTANCE and abs(px) <= f.length / 2.0
+        return "success" if near and abs(_bearing(px, py, heading, gx, gy)) < AT_GOAL_BEARING else None
     in_goal = f.ball_in_goal(bx, by)
     if event == "ball_in_goal":
         if in_goal == target:
             return "success"
         return "failure" if in_goal is not None else None
     if event == "ball_at_teammate":
-        tx, ty = state.teammates[target]
+        tx, ty = teammates[target]
         if math.hypot(bx - tx, by - ty) - f.ball_radius - f.teammate_radius < TEAMMATE_GAP:
             return "success"
         return "failure" if in_goal is not None else None
@@ -212,9 +224,8 @@ class LearningEnv:
     def outcome(self) -> str | None:
         """The task's outcome now (ground truth), from the two moving bodies only: teammates are
         static, so they come from the layout."""
-        state = WorldState(robots={self.robot: self.world.robot_pose(self.robot)}, ball=self.world.ball_position(),
-                           teammates=self._mates, field=self.field)
-        return task_outcome(self.spec, state, self.robot)
+        px, py, heading, bx, by = self.world.robot_and_ball(self.robot)
+        return _outcome(self.spec, self.field, px, py, heading, bx, by, self._mates)
 
     def step(self, action: int) -> tuple[SelfView, float, str | None]:
         servoed = self.actions.servoed(action)

@@ -172,6 +172,10 @@ class World:
             for name, rid in self._teammate_ids.items():
                 x, y = getattr(layout, name)
                 p.resetBasePositionAndOrientation(rid, [x, y, self.field.teammate_height / 2], [0, 0, 0, 1], physicsClientId=self._cid)
+            # Teammates are static bodies (mass 0): nothing but a reset moves them, so snapshot()
+            # reads them once here, as PyBullet reports them (tests/test_learning_speed_exact.py).
+            self._mate_xy = {name: tuple(p.getBasePositionAndOrientation(tid, physicsClientId=self._cid)[0][:2])
+                             for name, tid in self._teammate_ids.items()}
             self.time = 0.0
 
     def close(self) -> None:
@@ -250,6 +254,16 @@ class World:
             self._check_open()
             self._put_robot(name, pose)
 
+    def robot_and_ball(self, name: str) -> tuple[float, float, float, float, float]:
+        """(x, y, heading) of robot ``name`` and (x, y) of the ball centre (field frame; m, rad), read
+        at once: what a task's outcome needs at every check (:meth:`robot_pose`, :meth:`ball_position`)."""
+        cid = self._cid
+        with self._lock:
+            self._check_open()
+            (x, y, _), q = p.getBasePositionAndOrientation(self._robot_ids[name], physicsClientId=cid)
+            (bx, by, _), _q = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
+        return x, y, _yaw_of(q), bx, by
+
     def ball_position(self) -> tuple[float, float]:
         """(x, y) of the ball centre, m."""
         with self._lock:
@@ -294,8 +308,5 @@ class World:
                 (x, y, _), q = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
                 robots[name] = Pose2D(x, y, _yaw_of(q))
             (bx, by, bz), _q = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
-            mates = {}
-            for name, tid in self._teammate_ids.items():
-                (x, y, _), _q = p.getBasePositionAndOrientation(tid, physicsClientId=cid)
-                mates[name] = (x, y)
-            return WorldState(robots=robots, ball=(bx, by), teammates=mates, ball_z=bz, time=self.time, field=self.field)
+            return WorldState(robots=robots, ball=(bx, by), teammates=dict(self._mate_xy), ball_z=bz, time=self.time,
+                              field=self.field)
