@@ -492,6 +492,9 @@ def _silhouettes(us_all: list, vs_all: list, orderl: list, lo_u: float, hi_u: fl
     return box, inside, polys
 
 
+_LAST_BANK: tuple = (None, None)  # the last FieldSpec given to measure() and its _bank()
+_LAST_VIEW: tuple = (None, None)  # the last Intrinsics and its _view()
+
 #: Slack (m) of the bounding-sphere early outs: they only drop what the full path drops too.
 _EARLY_OUT_SLACK = 1e-9
 #: Rounding tolerance (px) of the bbox containment test of occlusion.
@@ -518,8 +521,18 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     px, py, heading = pose.x, pose.y, pose.heading
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(heading)):
         return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, ())
-    bank, goal_centres, goal_r, mate_r, robot_r = _bank(f)
-    planes, fxy, cxy = _view(intr)
+    # The per-field and per-camera tables, by identity first: hashing the frozen specs for the
+    # lru_caches costs microseconds a call, and learning passes the same two objects every time.
+    # (One tuple swapped whole, so that a thread never pairs one spec with another's tables.)
+    global _LAST_BANK, _LAST_VIEW
+    last = _LAST_BANK
+    if last[0] is not f:
+        _LAST_BANK = last = (f, _bank(f))
+    bank, goal_centres, goal_r, mate_r, robot_r = last[1]
+    last = _LAST_VIEW
+    if last[0] is not intr:
+        _LAST_VIEW = last = (intr, _view(intr))
+    planes, fxy, cxy = last[1]
     (p0x, p0y, p0z), (p1x, p1y, p1z), (p2x, p2y, p2z), (p3x, p3y, p3z) = planes
     # --- camera pose: the rows of the field -> camera rotation (robot.camera_model), scalar
     ch, sh = math.cos(heading), math.sin(heading)
@@ -609,11 +622,11 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     cut = [False] * len(names)
     if unsure:
         drop = []
-        for i in unsure:
-            z = cam[i, :, 2]
-            if z.min() >= near:
+        nearest = cam[unsure, :, 2].min(axis=1).tolist()  # one call for all: each row only ever replaces itself
+        for i, zmin in zip(unsure, nearest):
+            if zmin >= near:
                 continue
-            fixed = _near_cut(cam[i], edges[i]) if z.max() >= near else None
+            fixed = _near_cut(cam[i], edges[i]) if cam[i, :, 2].max() >= near else None
             if fixed is None:
                 drop.append(i)
             else:
