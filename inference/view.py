@@ -37,6 +37,10 @@ class ObjectView:
         return self.visibility != Visibility.OUT and self.y is not None
 
 
+#: What :meth:`SelfView.get` gives for an object not listed (one shared instance: it is frozen).
+_NOT_SEEN = ObjectView()
+
+
 @dataclass(frozen=True)
 class SelfView:
     """Every object's :class:`ObjectView` from one robot's camera at one instant (``stamp`` s).
@@ -48,7 +52,7 @@ class SelfView:
     hfov: float = math.radians(60.0)
 
     def get(self, name: str) -> ObjectView:
-        return self.objects.get(name, ObjectView())
+        return self.objects.get(name, _NOT_SEEN)
 
 
 def azimuth_of_column(u: float, intr: Intrinsics) -> float:
@@ -70,6 +74,9 @@ def view_from_detections(frame: DetectionFrame, intr: Intrinsics, previous: Self
     if previous is not None:
         for name, ov in previous.objects.items():
             if name in objects:
+                continue
+            if type(ov) is ObjectView and ov.visibility is Visibility.OUT and ov.y is None and ov.azimuth is None:
+                objects[name] = ov  # already what it would become: ObjectView(side=ov.side) (frozen)
                 continue
             if ov.in_view and ov.azimuth is not None:
                 side = 1 if ov.azimuth > 0 else -1
