@@ -315,6 +315,33 @@ def _clip_runs(us: list, vs: list, ms: list, axis: int, bound: float,
         t = dp / (dp - dps[k1])
         u, v = us[k], vs[k]
         cuts[k] = (u + t * (us[k1] - u), v + t * (vs[k1] - v))
+    if len(crossing) == 2:  # the convex case, in slices: (in..., cut, F, cut, in...) or (F, cut, in..., cut, F)
+        c0, c1 = crossing
+        (fu, fv), (gu, gv) = cuts[c0], cuts[c1]
+        dm = [m + m for m in ms]
+        if not outs[0]:
+            ou, ov, om = us[:c0 + 1], vs[:c0 + 1], dm[:c0 + 1]
+            om[-1] -= 1
+            ou += (fu, fu, gu)
+            ov += (fv, fv, gv)
+            om += (1, sum(dm[c0 + 1:c1 + 1]) - 1, 1)
+            ou += us[c1 + 1:]
+            ov += vs[c1 + 1:]
+            om += dm[c1 + 1:]
+        else:
+            ou, ov, om = [fu, fu], [fv, fv], [sum(dm[:c0 + 1]) - 1, 1]
+            ou += us[c0 + 1:c1 + 1]
+            ov += vs[c0 + 1:c1 + 1]
+            om += dm[c0 + 1:c1 + 1]
+            om[-1] -= 1
+            ou.append(gu)
+            ov.append(gv)
+            om.append(1)
+            if c1 + 1 < r:
+                ou.append(fu)
+                ov.append(fv)
+                om.append(sum(dm[c1 + 1:]))
+        return ou, ov, om
     if crossing:
         fu, fv = cuts[crossing[0]]
     else:  # wholly outside: the array code's first crossing is position 0, with t = 0
@@ -414,7 +441,16 @@ def _edge_sums(us: list, vs: list, ms: list, n_pos: int, running_moments: bool) 
     leaves = n_pos // block
     sa = [0.0] * (8 * leaves)
     pos = -1
-    if running_moments:
+    if leaves == 1 and not running_moments:
+        sb, sc = [0.0] * 8, [0.0] * 8
+        for u, v, nu, nv, m in zip(us, vs, nus, nvs, ms):
+            pos += m
+            c = u * nv - nu * v
+            j = pos & 7
+            sa[j] += c
+            sb[j] += (u + nu) * c
+            sc[j] += (v + nv) * c
+    elif running_moments:
         mu = mv = 0.0
         for u, v, nu, nv, m in zip(us, vs, nus, nvs, ms):
             pos += m
