@@ -5,8 +5,10 @@ State estimation (Figs. 20, 21):
 
 - **Coordinate transformation.** The observer assumes floor tiles, i.e. a flat floor seen through
   its calibrated camera: :func:`robot.camera_model.pixel_to_floor` maps each track's floor contact
-  point (centroid column, lowest row) to a floor position in the observer's robot frame. The
-  performer's centre is taken one body radius beyond its contact point along the viewing ray.
+  point (centroid column, lowest row) to a floor position in the observer's robot frame. Each
+  body's centre is taken one radius beyond its contact point along the viewing ray. A ball whose
+  lower part is hidden (behind the performer pushing it) has no visible contact point: its disc's
+  centre is mapped onto the plane of the ball's centre instead (:func:`ball_floor_position`).
 - **y in the performer's image**: the floor distance performer -> object through the observer's
   own camera model (:func:`robot.camera_model.floor_row`), as in Fig. 20.
 - **Heading and the potential image plane for x** (Fig. 21): the paper assumes the observer's
@@ -50,6 +52,7 @@ the simulation (an oracle run, ``benchmarks/bench_estimation.py --oracle``).
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import Counter, deque
@@ -65,6 +68,44 @@ from robot.observation import Track, TrackFrame, TrackStatus, Visibility
 
 log = logging.getLogger(__name__)
 _USABLE = (TrackStatus.CONFIRMED, TrackStatus.COASTING)
+
+
+#: A ball box shorter than this fraction of its width has lost its lower part: a sphere's image
+#: is round (measured, height/width of the ball's track: geometric camera 0.99-1.08, rendered
+#: unhidden about 1.0-1.05), so its lowest visible row is not its contact point.
+_BALL_ROUND = 0.9
+#: A box this close (px) to the image top may be cut by it (its top row is not the ball's).
+_EDGE_PX = 1.5
+
+
+def ball_is_hidden_below(t: Track) -> bool:
+    """Whether a ball track has lost its lower part (box clearly shorter than wide, its top inside
+    the image): hidden behind something nearer, in this world the performer pushing it away."""
+    return t.height < _BALL_ROUND * t.width and t.bottom - t.height > _EDGE_PX
+
+
+def ball_floor_position(t: Track, mount: CameraMount, intr: Intrinsics, ball_radius: float) -> tuple[float, float] | None:
+    """Floor point (observer robot frame, m) under the ball's CENTRE, or None above the horizon.
+
+    Unhidden: the flat-floor point of its lowest row, pushed one radius further along the viewing
+    ray (as every body). Hidden below (:func:`ball_is_hidden_below`): the same coordinate
+    transformation applied to the disc's centre instead, its top row plus half its width (a
+    sphere's visible diameter), intersected with the plane of the ball's centre (height
+    ``ball_radius``). Why: the observer mostly sees the performer from behind while it pushes
+    the ball away, so the ball's lower half is behind the performer's body, and its lowest
+    VISIBLE row, near the ball's top, threw it metres beyond the performer (measured on rendered
+    frames, |performer -> ball distance error| median: ShootBlueGoal1 seeds 0-2 0.63 -> 0.22 m,
+    PassToTeammate1 seeds 0-1 1.35 -> 0.11 m; geometric camera, which hides nothing, 0.13 m
+    unchanged). The proposed estimator ranges the ball by its width for the same reason; this
+    uses the same track fields and the same camera model, no ground truth."""
+    if not ball_is_hidden_below(t):
+        p = pixel_to_floor(t.u, t.bottom, mount, intr)
+        if p is None:
+            return None
+        r = math.hypot(*p)
+        return (p[0] * (r + ball_radius) / r, p[1] * (r + ball_radius) / r) if r > 1e-6 else p
+    centre_plane = dataclasses.replace(mount, height=mount.height - ball_radius)
+    return pixel_to_floor(t.u, t.bottom - t.height + t.width / 2.0, centre_plane, intr)
 
 
 def floor_position(t: Track, mount: CameraMount, intr: Intrinsics) -> tuple[float, float] | None:
@@ -104,11 +145,15 @@ class CoordinateTransformEstimator:
             if not ts:
                 continue
             t = min(ts, key=lambda t: (t.since_seen_s, -t.width * t.height))
-            q = floor_position(t, self.mount, self.intr)
+            if name == BALL:
+                q = ball_floor_position(t, self.mount, self.intr, self.field.ball_radius)
+            else:
+                q = floor_position(t, self.mount, self.intr)
+                if q is not None:
+                    rq, ro = math.hypot(*q), self._radius.get(name, 0.0)
+                    if rq > 1e-6:
+                        q = (q[0] * (rq + ro) / rq, q[1] * (rq + ro) / rq)
             if q is not None:
-                rq, ro = math.hypot(*q), self._radius.get(name, 0.0)
-                if rq > 1e-6:
-                    q = (q[0] * (rq + ro) / rq, q[1] * (rq + ro) / rq)
                 rel[name] = (q[0] - p[0], q[1] - p[1])
         dt = None if self._prev_stamp is None else frame.stamp - self._prev_stamp
         self._update_heading(frame.stamp, rel)
