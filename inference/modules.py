@@ -24,6 +24,7 @@ theta defined while the ball is out of sight, are unreachable and simply never v
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -109,7 +110,7 @@ class ModuleSpec:
     def n_policy_states(self) -> int:
         return _radix_size(self.policy)
 
-    @property
+    @functools.cached_property  # (asked several times a decision in learning; the spec is frozen)
     def objects(self) -> tuple[str, ...]:
         """Every object the module's variables look at, in first-use order."""
         seen: list[str] = []
