@@ -348,3 +348,17 @@ def test_snapshot_teammates_are_what_pybullet_reports_after_pushing():
             pose = world.robot_pose("performer")
             assert repr((x, y, heading, bx, by)) == repr((pose.x, pose.y, pose.heading, *world.ball_position()))
         assert world.robot_pose("performer").y > 0.95  # it did drive into them
+
+
+def test_array_fallback_for_non_finite_samples_is_the_frozen_code():
+    """A frame with a sample at infinity goes through the array code (NaN ordering in min/max is
+    the array code's): it is still the frozen one, non-finite values included."""
+    rng = np.random.default_rng(13)
+    for k in range(200):
+        uv = rng.normal(160, 150, size=(2, gc._N, 2))
+        uv[k % 2, int(rng.integers(gc._N)), k % 2] = [math.inf, -math.inf, math.nan][k % 3]
+        order = np.argmax(np.nan_to_num(uv) @ gc._DIRS, axis=1)
+        bounds = (-0.5, 319.5, -0.5, 239.5)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ref, new = _ref_silhouettes(uv, order, *bounds), gc._silhouettes_numpy(uv, order, *bounds)
+        assert repr(new[0]) == repr(ref[0]) and new[1] == ref[1] and set(new[2]) == set(ref[2])
