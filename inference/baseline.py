@@ -48,7 +48,23 @@ better than chance) is the intention; with no change in the window, or none bett
 the answer is None ("unknown"). For the output record, ``g`` carries the softmax of the window
 scores (a posterior over modules under a flat prior), ``values`` the modules' V of the estimated
 state. :class:`TransitionScorer` is that scoring alone, so it can also be fed the TRUE states in
-the simulation (an oracle run, ``benchmarks/bench_estimation.py --oracle``).
+the simulation (an oracle run: :class:`sim_backend.fidelity.FidelityProbe`'s ``oracle_answers``).
+
+Why it stays weak on RENDERED tracks (measured, Table 2 rows, seeds 0-9, rendered camera, after
+the hidden-ball fix of :func:`ball_floor_position`): fed the performer's TRUE value states the
+scorer answers right in 9 / 10 / 10 / 9 of 10 trials, fed its estimated ones 0 / 0 / 0 / 3, with
+the estimated states agreeing with the true ones about as often as the proposed method's do
+(0.46-0.68 of module-frames against 0.50-0.67). What loses is the scoring of every CHANGE: while
+the performer pushes the ball 3-4 m from the observer, one image row is about 0.12 m of floor
+there, the ball's near side is 0.2 m from the performer's camera and the y-bin edge 4/5 at
+0.45 m, so a 2 px error of the two transformed points moves the ball across that edge. The
+estimated ball y then changes 14-20 times a trial (2-4 times in the true states), 6-7 of them
+4 <-> 5 flickers, each scored about +4.4 to +5 for a pass module (its target out of view: a state
+its policy leaves that way often) and +1.6 to +2 for the true shot: the flickers alone give the
+pass modules +26 to +33 per trial (ShootBlueGoal1, ShootYellowGoal seed 0, ShootBlueGoal2 seed 1),
+and the answer is PassToTeammate2 in 34 of the 40 trials. The proposed method's V-based g barely
+moves on such flicker (its estimator ranges the ball by its width and holds a ball at the
+performer's feet).
 """
 from __future__ import annotations
 
