@@ -296,6 +296,56 @@ def _hull_runs(us: list, vs: list, order: list) -> tuple[list, list, list]:
     return hu, hv, hm
 
 
+def _hull_table(us: list, vs: list, order: list, lo_u: float, hi_u: float, lo_v: float,
+                hi_v: float) -> tuple[float, float, float, float, float, float, float] | None:
+    """(umin, umax, vmin, vmax, a2, mu, mv) of the hull whose k-th vertex is sample ``order[k]``
+    (px, px^2, px^3), if it lies wholly inside [lo_u, hi_u] x [lo_v, hi_v] (else None, as soon as
+    a vertex leaves it): its extent and :func:`_edge_sums` (running moments, _M positions) in one
+    pass over the hull directions, without building the run lists. The same additions in the same
+    order: a run's edge term lands at its last position; positions inside a run add nothing."""
+    j = order[0]
+    u0 = pu = umin = umax = us[j]
+    v0 = pv = vmin = vmax = vs[j]
+    if u0 < lo_u or u0 > hi_u or v0 < lo_v or v0 > hi_v:
+        return None
+    prev = j
+    sa = [0.0] * 8
+    mu = mv = 0.0
+    for p in range(1, _M):
+        j = order[p]
+        if j == prev:
+            continue
+        prev = j
+        u, v = us[j], vs[j]
+        if u < umin:  # the bounds are only tested when the extent grows
+            if u < lo_u:
+                return None
+            umin = u
+        elif u > umax:
+            if u > hi_u:
+                return None
+            umax = u
+        if v < vmin:
+            if v < lo_v:
+                return None
+            vmin = v
+        elif v > vmax:
+            if v > hi_v:
+                return None
+            vmax = v
+        c = pu * v - u * pv
+        sa[(p - 1) & 7] += c
+        mu += (pu + u) * c
+        mv += (pv + v) * c
+        pu, pv = u, v
+    c = pu * v0 - u0 * pv  # the closing edge, at the last position
+    sa[(_M - 1) & 7] += c
+    mu += (pu + u0) * c
+    mv += (pv + v0) * c
+    s0, s1, s2, s3, s4, s5, s6, s7 = sa
+    return umin, umax, vmin, vmax, ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7)), mu, mv
+
+
 def _clip_runs(us: list, vs: list, ms: list, axis: int, bound: float,
                keep_below: bool) -> tuple[list, list, list]:
     """:func:`_clip_half` of one polygon in run-length form: the same vertex array (twice the
@@ -499,16 +549,17 @@ def _silhouettes(us_all: list, vs_all: list, orderl: list, lo_u: float, hi_u: fl
     inside = [False] * n_obj
     border = []
     for i in range(n_obj):
-        us, vs, ms = _hull_runs(us_all[i], vs_all[i], orderl[i])
-        umin, umax, vmin, vmax = min(us), max(us), min(vs), max(vs)
-        if umin >= lo_u and umax <= hi_u and vmin >= lo_v and vmax <= hi_v:
+        table = _hull_table(us_all[i], vs_all[i], orderl[i], lo_u, hi_u, lo_v, hi_v)
+        if table is not None:
+            umin, umax, vmin, vmax, a2, mu, mv = table
             inside[i] = True
-            a2, mu, mv = _edge_sums(us, vs, ms, _M, True)
             if a2 != 0.0:
                 box[i] = [umin, umax, vmin, vmax, abs(a2) * 0.5, mu / (3.0 * a2), mv / (3.0 * a2)]
             else:
                 box[i] = [umin, umax, vmin, vmax, 0.0, math.nan, math.nan]
-        elif umax > lo_u and umin < hi_u and vmax > lo_v and vmin < hi_v:
+            continue
+        us, vs, ms = _hull_runs(us_all[i], vs_all[i], orderl[i])
+        if max(us) > lo_u and min(us) < hi_u and max(vs) > lo_v and min(vs) < hi_v:
             border.append((i, us, vs, ms))
     polys = {}
     if border:  # clipped together: a side is clipped when any of them crosses it, as in arrays
@@ -681,7 +732,7 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     order = np.argmax(uv @ _DIRS, axis=1)
     bounds = (-0.5, intr.width - 0.5, -0.5, intr.height - 0.5)
     if math.isfinite(float(uv.sum())):
-        box, inside, polys = _silhouettes(uv[:, :, 0].tolist(), uv[:, :, 1].tolist(), order.tolist(), *bounds)
+        box, inside, polys = _silhouettes(*uv.transpose(2, 0, 1).tolist(), order.tolist(), *bounds)
     else:  # a sample at infinity: the array code, whose NaN handling the float path lacks
         box, inside, polys = _silhouettes_numpy(uv, order, *bounds)
     hull = None  # the hull's vertex arrays, only for the rare occlusion test

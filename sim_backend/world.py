@@ -211,13 +211,14 @@ class World:
                      for nm in self.robot_names for tw in (self._twist[nm],)]
             for _ in range(n):
                 for rid, vx, vy, spin in items:
-                    (x, y, _), (qx, qy, qz, qw) = get_pose(rid, physicsClientId=cid)
+                    # physicsClientId passed by position: PyBullet's keyword matching costs more.
+                    (x, y, _), (qx, qy, qz, qw) = get_pose(rid, cid)
                     yaw = atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))  # _yaw_of
                     c, s = cos(yaw), sin(yaw)
                     # Upright and planar: height, roll and pitch put back before every step.
-                    put_pose(rid, (x, y, z), (0.0, 0.0, sin(yaw / 2.0), cos(yaw / 2.0)), physicsClientId=cid)
-                    put_vel(rid, (c * vx - s * vy, s * vx + c * vy, 0.0), spin, physicsClientId=cid)
-                step_sim(physicsClientId=cid)
+                    put_pose(rid, (x, y, z), (0.0, 0.0, sin(yaw / 2.0), cos(yaw / 2.0)), cid)
+                    put_vel(rid, (c * vx - s * vy, s * vx + c * vy, 0.0), spin, cid)
+                step_sim(cid)
                 self.time += dt
 
     def set_robot_twist(self, name: str, twist: Twist) -> None:
@@ -260,8 +261,8 @@ class World:
         cid = self._cid
         with self._lock:
             self._check_open()
-            (x, y, _), q = p.getBasePositionAndOrientation(self._robot_ids[name], physicsClientId=cid)
-            (bx, by, _), _q = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
+            (x, y, _), q = p.getBasePositionAndOrientation(self._robot_ids[name], cid)
+            (bx, by, _), _q = p.getBasePositionAndOrientation(self._ball, cid)
         return x, y, _yaw_of(q), bx, by
 
     def ball_position(self) -> tuple[float, float]:
@@ -305,8 +306,8 @@ class World:
             self._check_open()
             robots = {}
             for name, rid in self._robot_ids.items():
-                (x, y, _), q = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
+                (x, y, _), q = p.getBasePositionAndOrientation(rid, cid)
                 robots[name] = Pose2D(x, y, _yaw_of(q))
-            (bx, by, bz), _q = p.getBasePositionAndOrientation(self._ball, physicsClientId=cid)
+            (bx, by, bz), _q = p.getBasePositionAndOrientation(self._ball, cid)
             return WorldState(robots=robots, ball=(bx, by), teammates=dict(self._mate_xy), ball_z=bz, time=self.time,
                               field=self.field)

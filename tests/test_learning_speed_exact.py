@@ -362,3 +362,68 @@ def test_array_fallback_for_non_finite_samples_is_the_frozen_code():
         with np.errstate(invalid="ignore", divide="ignore"):
             ref, new = _ref_silhouettes(uv, order, *bounds), gc._silhouettes_numpy(uv, order, *bounds)
         assert repr(new[0]) == repr(ref[0]) and new[1] == ref[1] and set(new[2]) == set(ref[2])
+
+
+def test_one_pass_hull_table_equals_runs_then_edge_sums():
+    """_hull_table (extent and shoelace sums in one pass, None once a vertex leaves the image
+    rectangle) against _hull_runs + min/max + _edge_sums (the code of ba827c6), on random hulls:
+    ties between samples, vertices on the rectangle's lines, single points."""
+    rng = np.random.default_rng(17)
+    bounds = (-0.5, 319.5, -0.5, 239.5)
+    inside = outside = 0
+    for k in range(3000):
+        centre = rng.uniform([-60, -60], [380, 300])
+        uv = centre + 10 ** rng.uniform(-1, 2.3) * rng.normal(size=(gc._N, 2))
+        if k % 5 == 0:
+            uv = np.round(uv) - 0.5  # on the borders' lines and ties
+        if k % 11 == 0:
+            uv[:] = uv[0]
+        order = np.argmax(uv @ gc._DIRS, axis=0).tolist()
+        us, vs = uv[:, 0].tolist(), uv[:, 1].tolist()
+        hu, hv, hm = gc._hull_runs(us, vs, order)
+        ext = (min(hu), max(hu), min(hv), max(hv))
+        got = gc._hull_table(us, vs, order, *bounds)
+        if ext[0] >= bounds[0] and ext[1] <= bounds[1] and ext[2] >= bounds[2] and ext[3] <= bounds[3]:
+            inside += 1
+            assert repr(got) == repr(ext + gc._edge_sums(hu, hv, hm, gc._M, True))
+        else:
+            outside += 1
+            assert got is None
+    assert inside > 500 and outside > 500, (inside, outside)
+
+
+def _ref_world_step(world, n):
+    """World.step at ba827c6 (physicsClientId by keyword), frozen."""
+    import pybullet as p
+
+    cid, z, dt = world._cid, world._robot_z, world.time_step
+    with world._lock:
+        items = [(world._robot_ids[nm], tw.vx, tw.vy, (0.0, 0.0, tw.wz))
+                 for nm in world.robot_names for tw in (world._twist[nm],)]
+        for _ in range(n):
+            for rid, vx, vy, spin in items:
+                (x, y, _), (qx, qy, qz, qw) = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
+                yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                c, s = math.cos(yaw), math.sin(yaw)
+                p.resetBasePositionAndOrientation(rid, (x, y, z), (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)),
+                                                  physicsClientId=cid)
+                p.resetBaseVelocity(rid, (c * vx - s * vy, s * vx + c * vy, 0.0), spin, physicsClientId=cid)
+            p.stepSimulation(physicsClientId=cid)
+            world.time += dt
+
+
+def test_world_step_equals_the_frozen_one():
+    """Two worlds from one layout, one stepped by World.step, one by the frozen copy, the same
+    twists (contact with ball and teammate included): every snapshot equal, bit for bit."""
+    layout = WorldLayout(performer=Pose2D(-0.5, 0.9, math.pi / 2), observer=Pose2D(1.0, 0.0, 0.3),
+                         ball=(-0.45, 1.2), teammate1=(-0.5, 1.5), teammate2=(-0.5, -1.5))
+    twists = [Twist(0.8, 0.0, 0.0), Twist(0.3, -0.2, 1.5), Twist(0.0, 0.5, -2.0)]
+    with World(layout=layout, time_step=1.0 / 60.0) as a, World(layout=layout, time_step=1.0 / 60.0) as b:
+        for k in range(30):
+            for w in (a, b):
+                w.set_robot_twist("performer", twists[k % 3])
+                w.set_robot_twist("observer", twists[(k + 1) % 3])
+            a.step(6)
+            _ref_world_step(b, 6)
+            assert repr(a.snapshot()) == repr(b.snapshot())
+            assert repr(a.robot_and_ball("performer")) == repr(b.robot_and_ball("performer"))
