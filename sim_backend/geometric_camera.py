@@ -579,9 +579,12 @@ def _silhouettes(us_all: list, vs_all: list, orderl: list, lo_u: float, hi_u: fl
     return box, inside, polys
 
 
-_LAST_BANK: tuple = (None, None)  # the last FieldSpec given to measure() and its _bank()
+_LAST_BANK: tuple = (None, None, None)  # the last FieldSpec given to measure(), its _bank(), its bank rows
 _LAST_VIEW: tuple = (None, None)  # the last Intrinsics and its _view()
 
+#: Most combinations of kinds whose bank rows measure() keeps per field.
+_BANK_ROWS_MAX = 256
+_add_reduce = np.add.reduce
 #: Slack (m) of the bounding-sphere early outs: they only drop what the full path drops too.
 _EARLY_OUT_SLACK = 1e-9
 #: Rounding tolerance (px) of the bbox containment test of occlusion.
@@ -614,8 +617,9 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     global _LAST_BANK, _LAST_VIEW
     last = _LAST_BANK
     if last[0] is not f:
-        _LAST_BANK = last = (f, _bank(f))
+        _LAST_BANK = last = (f, _bank(f), {})
     bank, goal_centres, goal_r, mate_r, robot_r = last[1]
+    bank_rows = last[2]  # bank[kinds] by kinds (tuple): the same few combinations every frame
     last = _LAST_VIEW
     if last[0] is not intr:
         _LAST_VIEW = last = (intr, _view(intr))
@@ -705,7 +709,14 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     if not names:
         return DetectionFrame(float(stamp), int(seq), intr.width, intr.height, ())
     # --- camera frame: one batched matmul; the near-plane cut only where a sphere reaches it
-    cam = np.matmul(bank[kinds], np.array(mats).reshape(len(names), 4, 3))
+    key = tuple(kinds)
+    rows = bank_rows.get(key)
+    if rows is None:
+        rows = bank[kinds]
+        rows.flags.writeable = False
+        if len(bank_rows) < _BANK_ROWS_MAX:
+            bank_rows[key] = rows
+    cam = np.matmul(rows, np.array(mats).reshape(len(names), 4, 3))
     cut = [False] * len(names)
     if unsure:
         drop = []
@@ -729,9 +740,9 @@ def measure(state: WorldState, robot: str, mount: CameraMount, intr: Intrinsics,
     uv *= fxy
     uv += cxy
     # --- convex hull: the extreme sample in each direction, in angular order
-    order = np.argmax(uv @ _DIRS, axis=1)
+    order = (uv @ _DIRS).argmax(axis=1)  # the method: np.argmax's Python wrapper costs a call
     bounds = (-0.5, intr.width - 0.5, -0.5, intr.height - 0.5)
-    if math.isfinite(float(uv.sum())):
+    if math.isfinite(float(_add_reduce(uv, None))):  # uv.sum() without its Python wrapper
         box, inside, polys = _silhouettes(*uv.transpose(2, 0, 1).tolist(), order.tolist(), *bounds)
     else:  # a sample at infinity: the array code, whose NaN handling the float path lacks
         box, inside, polys = _silhouettes_numpy(uv, order, *bounds)
