@@ -237,15 +237,24 @@ TOUCH_RANGE = 0.33
 MAX_RANGE = 3.0
 
 
+@functools.lru_cache(maxsize=1)
+def _default_camera():
+    """(CameraMount(), Intrinsics()): both frozen, so built once (object_range runs at every
+    orbit decision in learning)."""
+    from robot.camera_model import CameraMount, Intrinsics
+
+    return CameraMount(), Intrinsics()
+
+
 def object_range(row: float | None, mount=None, intr=None) -> float:
     """Distance (m) from the robot centre to the centre of a ball whose lowest image row is
     ``row`` (px), through the camera model's floor geometry (inverse of
     :func:`robot.camera_model.floor_row`), clamped to [TOUCH_RANGE, MAX_RANGE]. A row at the
     image's bottom edge (or None) means touching."""
-    from robot.camera_model import CameraMount, Intrinsics
-
-    mount = mount or CameraMount()
-    intr = intr or Intrinsics()
+    if mount is None or intr is None:
+        default_mount, default_intr = _default_camera()
+        mount = mount or default_mount
+        intr = intr or default_intr
     if row is None or not math.isfinite(row) or row >= intr.height - 2:
         return TOUCH_RANGE
     below = math.atan2(row - intr.cy, intr.fy) + mount.pitch

@@ -427,3 +427,27 @@ def test_world_step_equals_the_frozen_one():
             _ref_world_step(b, 6)
             assert repr(a.snapshot()) == repr(b.snapshot())
             assert repr(a.robot_and_ball("performer")) == repr(b.robot_and_ball("performer"))
+
+
+def test_object_range_with_the_cached_default_camera_equals_the_frozen_one():
+    """object_range builds its default CameraMount/Intrinsics once: the same distances, bit for
+    bit, as building them per call (the code of ba827c6), on random rows and given cameras."""
+    from inference.modules import OBJECT_RADIUS, MAX_RANGE, TOUCH_RANGE, object_range
+
+    def ref(row, mount=None, intr=None):
+        mount = mount or CameraMount()
+        intr = intr or Intrinsics()
+        if row is None or not math.isfinite(row) or row >= intr.height - 2:
+            return TOUCH_RANGE
+        below = math.atan2(row - intr.cy, intr.fy) + mount.pitch
+        if below <= 1e-3:
+            return MAX_RANGE
+        d = mount.forward + mount.height / math.tan(below) + OBJECT_RADIUS
+        return min(MAX_RANGE, max(TOUCH_RANGE, d))
+
+    rng = np.random.default_rng(19)
+    rows = [None, math.nan, math.inf, 0.0, 239.0] + rng.uniform(-50, 500, 2000).tolist()
+    for k, row in enumerate(rows):
+        m, i = (None, None) if k % 3 else (MOUNTS[k % 3 + 0], INTRS[(k // 3) % 3])
+        assert repr(object_range(row, m, i)) == repr(ref(row, m, i))
+        assert repr(object_range(row)) == repr(ref(row))
