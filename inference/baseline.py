@@ -94,6 +94,13 @@ _BALL_ROUND = 0.9
 _EDGE_PX = 1.5
 
 
+def beyond_along_ray(p: tuple[float, float], radius: float) -> tuple[float, float]:
+    """A floor contact point ``p`` (observer robot frame, m) moved ``radius`` m further along the
+    observer's viewing ray: the centre of a round body whose nearest floor point is ``p``."""
+    r = math.hypot(*p)
+    return (p[0] * (r + radius) / r, p[1] * (r + radius) / r) if r > 1e-6 else p
+
+
 def ball_is_hidden_below(t: Track) -> bool:
     """Whether a ball track has lost its lower part (box clearly shorter than wide, its top inside
     the image): hidden behind something nearer, in this world the performer pushing it away."""
@@ -116,10 +123,7 @@ def ball_floor_position(t: Track, mount: CameraMount, intr: Intrinsics, ball_rad
     uses the same track fields and the same camera model, no ground truth."""
     if not ball_is_hidden_below(t):
         p = pixel_to_floor(t.u, t.bottom, mount, intr)
-        if p is None:
-            return None
-        r = math.hypot(*p)
-        return (p[0] * (r + ball_radius) / r, p[1] * (r + ball_radius) / r) if r > 1e-6 else p
+        return None if p is None else beyond_along_ray(p, ball_radius)
     centre_plane = dataclasses.replace(mount, height=mount.height - ball_radius)
     return pixel_to_floor(t.u, t.bottom - t.height + t.width / 2.0, centre_plane, intr)
 
@@ -166,9 +170,7 @@ class CoordinateTransformEstimator:
             else:
                 q = floor_position(t, self.mount, self.intr)
                 if q is not None:
-                    rq, ro = math.hypot(*q), self._radius.get(name, 0.0)
-                    if rq > 1e-6:
-                        q = (q[0] * (rq + ro) / rq, q[1] * (rq + ro) / rq)
+                    q = beyond_along_ray(q, self._radius.get(name, 0.0))
             if q is not None:
                 rel[name] = (q[0] - p[0], q[1] - p[1])
         dt = None if self._prev_stamp is None else frame.stamp - self._prev_stamp
