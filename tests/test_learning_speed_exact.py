@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+import reference_geometric_camera
 import sim_backend.geometric_camera as gc
 from inference.view import ObjectView, SelfView, azimuth_of_column, view_from_detections
 from robot.camera_model import CameraMount, Intrinsics
@@ -33,38 +34,9 @@ def _ref_next(k):
     return np.roll(np.arange(k), -1)
 
 
-def _ref_clip_half(u, v, axis, bound, keep_below):
-    c = u if axis == 0 else v
-    sign = 1.0 if keep_below else -1.0
-    nxt = _ref_next(u.shape[1])
-    dp = sign * (c - bound)
-    dq = dp[:, nxt]
-    out_p = dp > 0
-    crossing = out_p != (dq > 0)
-    t = np.where(crossing, dp / np.where(crossing, dp - dq, 1.0), 0.0)
-    iu = u + t * (u[:, nxt] - u)
-    iv = v + t * (v[:, nxt] - v)
-    first = np.argmax(crossing, axis=1)[:, None]
-    rows = np.arange(u.shape[0])[:, None]
-    s1u = np.where(out_p, iu[rows, first], u)
-    s1v = np.where(out_p, iv[rows, first], v)
-    ou = np.empty((u.shape[0], 2 * u.shape[1]))
-    ov = np.empty_like(ou)
-    ou[:, 0::2], ov[:, 0::2] = s1u, s1v
-    ou[:, 1::2] = np.where(crossing, iu, s1u)
-    ov[:, 1::2] = np.where(crossing, iv, s1v)
-    return ou, ov
-
-
-def _ref_shoelace(u, v):
-    nxt = _ref_next(u.shape[1])
-    un, vn = u[:, nxt], v[:, nxt]
-    cross = u * vn - un * v
-    a2 = cross.sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cu = ((u + un) * cross).sum(axis=1) / (3.0 * a2)
-        cv = ((v + vn) * cross).sum(axis=1) / (3.0 * a2)
-    return np.abs(a2) * 0.5, cu, cv
+# The clipping and shoelace of 09ae0d4 are those of the earlier frozen reference, op for op.
+_ref_clip_half = reference_geometric_camera._clip_half
+_ref_shoelace = reference_geometric_camera._shoelace
 
 
 def _ref_silhouettes(uv, order, lo_u, hi_u, lo_v, hi_v):
