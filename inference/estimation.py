@@ -259,6 +259,12 @@ class PerformerViewEstimator:
         self._dt: float | None = None
         self.last_observed = frozenset()
 
+    @property
+    def position(self) -> tuple[float, float] | None:
+        """The performer's low-passed floor position (m, observer frame); None before the first
+        estimate."""
+        return self._pos
+
     def advance(self, d) -> None:
         """The observer moved by ``d`` (:class:`inference.memory.Displacement`) since the last
         call: the kept position, velocity and heading are re-expressed in its new frame."""

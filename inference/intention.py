@@ -32,8 +32,14 @@ performer-coloured track id each):
    two small ones (measured, geometric seeds 0-39 with the landmark low-pass: ShootBlueGoal1
    median first correct 2.47 -> 2.17 s plain and 2.50 -> 2.17 s with noise x2 and 10 % drops;
    successes 310 of 320 over the four rows and both conditions, 311 without). A module whose
-   objects the observer did not see during a whole period gets no evidence (g unchanged). ``value_mode="discrete"`` is the frame-by-frame
-   rule on the debounced value state;
+   objects the observer did not see during a whole period gets no evidence (g unchanged). A
+   STALL costs g: a module whose V stood still for more than ``stall_s`` (1 s) of periods with
+   evidence, while its accepted value state is not one of its arrival states
+   (:func:`arrival_states`, read from its learned transition counts), loses ``stall_beta`` (0.1)
+   each further period (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a
+   task makes progress until it arrives, so a shot's g no longer keeps the rises the approach to
+   the ball gave it when the performer only went to the ball (docs/method.md has the figures).
+   ``value_mode="discrete"`` is the frame-by-frame rule on the debounced value state;
 4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support
    ``g_band`` (0.5): inside it the module that explains more state variables wins, then the
    larger g, then the larger rise of V over the last ``rise_window`` frames (0.1 s); named only
@@ -123,12 +129,36 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
     return -width <= t.u <= 2 * width and -height <= t.bottom <= 2 * height
 
 
+#: A value state from which the module's task was achieved in at least this share of its learned
+#: transitions (and seen at least ARRIVAL_MIN_VISITS times) is one where the performer has arrived.
+ARRIVAL_SHARE = 0.05
+ARRIVAL_MIN_VISITS = 20
+
+
+def arrival_states(modules, name: str, share: float = ARRIVAL_SHARE, min_visits: int = ARRIVAL_MIN_VISITS) -> frozenset:
+    """The value states of module ``name`` from which its task is achieved (its reward event) in
+    at least ``share`` of the learned on-policy transitions: there the performer has arrived, and
+    V standing still is not a stall. Empty when the artifact has no transition counts."""
+    counts = getattr(modules, "value_counts", None)
+    if counts is None:
+        return frozenset()
+    c = counts(name)
+    n = c.shape[0]
+    out = set()
+    for s in range(n):
+        total = float(c[s].sum())
+        if total >= min_visits and float(c[s, n]) / total >= share:
+            out.add(s)
+    return frozenset(out)
+
+
 class _Robot:
     """Everything the engine keeps for one observed performer."""
 
     def __init__(self, engine: "IntentionEngine"):
         self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field)
-        self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis)
+        self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis,
+                                              stall_after=engine.stall_after, stall_beta=engine.stall_beta)
         self.v_now: dict[str, float | None] = {n: None for n in engine.names}
         self.acc: dict[str, list] = {n: [0.0, 0] for n in engine.names}  # V sum, frames with evidence
         self.next_tick: float | None = None
@@ -149,7 +179,11 @@ MEMORY_GROWTH = {"yellow_goal": 0.02, "blue_goal": 0.02, "teammate1": 0.02, "tea
 #: three more rises than falls. A performer with no intention (wandering at 0.3 m/s) walks some g
 #: up by one or two steps by chance. Measured, geometric, seeds 0-19 (the tuning set), final
 #: answers right at 0.1 / 0.2 / 0.3 / 0.4: Table 2 rows 18-19-20-20 / 18-18-20-20 / 18-18-20-20 /
-#: 15-14-20-20 of 20, the wanderer unknown 1 / 7 / 12 / 17 of 20.
+#: 15-14-20-20 of 20, the wanderer unknown 1 / 7 / 12 / 17 of 20. With the stall (below), on the
+#: procedural families (geometric, seeds 1-2, 40 a family): 0.2 names 166 of 320 right and the
+#: wanderer of wander_none.toml unknown in 13 of 20; 0.3 names 154 and the wanderer 16 of 20,
+#: every still or wandering family member unknown. An intention named by noise is the worse
+#: error (a defender acts on it), so 0.3 stays.
 NAME_LEVEL = 0.3
 
 
@@ -171,7 +205,8 @@ class IntentionEngine:
     :meth:`step`); ``fresh_s``: a track not detected for longer than this (s) is no longer a
     sighting (the tracker's coasting prediction knows nothing of the observer's turning; the
     memory does); ``max_sigma_m``: a remembered object whose position uncertainty grew beyond
-    this (m) gives no evidence."""
+    this (m) gives no evidence; ``stall_s``, ``stall_beta``: the stall (see the module docstring;
+    ``stall_s=0`` turns it off)."""
 
     def __init__(self, modules, beta: float = 0.1, mount: CameraMount | None = None,
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
@@ -179,7 +214,7 @@ class IntentionEngine:
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
                  dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
-                 name_level: float | None = None):
+                 name_level: float | None = None, stall_s: float = 1.0, stall_beta: float = 0.1):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -210,6 +245,13 @@ class IntentionEngine:
             known = [x for x in t if x is not None]
             self.ranges[n] = (max(known) - min(known)) if len(known) > 1 and max(known) > min(known) else 1.0
         self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
+        if not (math.isfinite(stall_s) and stall_s >= 0.0):
+            raise ValueError(f"stall_s must be finite and >= 0, got {stall_s!r}")
+        # The stall: evidence periods of unchanged V after which g starts to fall (interp mode).
+        self.stall_after = (max(1, int(round(stall_s / evidence_period_s))) if (stall_s > 0.0 and value_mode == "interp"
+                                                                              and evidence_period_s > 0.0) else 0)
+        self.stall_beta = float(stall_beta)
+        self.arrival = {n: arrival_states(modules, n) for n in self.names}
         self.value_mode = value_mode
         self.evidence_period_s = float(evidence_period_s) if value_mode == "interp" else 0.0
         self.beta = beta
@@ -426,4 +468,5 @@ class IntentionEngine:
             means[n] = total / k if k else None
             robot.acc[n] = [0.0, 0]
         robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
-        return robot.reliability.update(means)
+        arrived = {n: robot.state[n] in self.arrival[n] for n in self.names}
+        return robot.reliability.update(means, arrived)

@@ -65,10 +65,16 @@ class ReliabilityTracker:
     cycle is lopsided: a sign-counting rule cannot do better). With a plain step dead-band a
     cycle of one large rise and two small falls (a performer dithering between two actions)
     counts +1 every cycle and walks g up for a module the performer does not pursue (measured:
-    ShootBlueGoal1's dithering trials, PassToTeammate2's g climbing to 0.7 on a periodic V)."""
+    ShootBlueGoal1's dithering trials, PassToTeammate2's g climbing to 0.7 on a periodic V).
+
+    ``stall_after``, ``stall_beta``: the stall. After more than ``stall_after`` consecutive
+    updates with a V that did not count as a change, every further one lowers g by
+    ``stall_beta``, unless ``arrived[name]`` (given to :meth:`update`) says the performer is where
+    the module's task is achieved. 0 (the default) turns it off: the paper's rule."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
-                 eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False):
+                 eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
+                 stall_after: int = 0, stall_beta: float = 0.0):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be within [0, 1], got {beta!r}")
         self.names = tuple(names)
@@ -85,18 +91,32 @@ class ReliabilityTracker:
         self._initial = min(1.0, max(0.0, float(initial)))
         self.g: dict[str, float] = {n: self._initial for n in self.names}
         self._v: dict[str, float | None] = {n: None for n in self.names}
+        if stall_after < 0 or not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):
+            raise ValueError(f"stall_after must be >= 0 and stall_beta within [0, 1], got {stall_after!r}, {stall_beta!r}")
+        self.stall_after, self.stall_beta = int(stall_after), float(stall_beta)
+        self._still: dict[str, int] = {n: 0 for n in self.names}
 
-    def update(self, values: Mapping[str, float | None]) -> dict[str, float]:
+    def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
         for name in self.names:
             v = values.get(name)
             if v is not None and not math.isfinite(v):
                 v = None
             prev = self._v[name]
             self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
-            if v is not None and (not self.hysteresis or prev is None or abs(v - prev) > self.eps[name]):
+            changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
+            if v is not None and (not self.hysteresis or prev is None or changed):
                 self._v[name] = v
+            if v is None or prev is None or changed:
+                self._still[name] = 0
+            elif self.stall_after:
+                # Unchanged: a performer pursuing this task would be making progress, unless it
+                # has arrived (V at the task's done level).
+                self._still[name] += 1
+                if self._still[name] > self.stall_after and not (arrived and arrived.get(name)):
+                    self.g[name] = max(0.0, self.g[name] - self.stall_beta)
         return dict(self.g)
 
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}
         self._v = {n: None for n in self.names}
+        self._still = {n: 0 for n in self.names}

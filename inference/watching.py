@@ -87,23 +87,42 @@ class WatchController:
         estimate and the objects of its ``candidates`` leading modules; the twist to hold next."""
         self.moved(self._last, dt)
         focus: list[str] = []
+        ahead: tuple[float, ...] = ()
         if estimates:
             est = min(estimates, key=lambda e: e.track_id)
             for name in est.candidates[:candidates]:
                 for obj in engine.objects.get(name, ()):
                     if obj not in focus:
                         focus.append(obj)
-        return self.command(engine.memory, tuple(focus)).twist
+            wanted = set().union(*engine.objects.values()) if engine.objects else set()
+            known = {n for n, e in engine.memory.entries.items() if e.sigma <= engine.max_sigma_m}
+            robot = engine.robots.get(est.track_id)
+            if wanted - known and robot is not None:
+                ahead = self.ahead_bearings(robot.estimator)
+        return self.command(engine.memory, tuple(focus), ahead).twist
 
-    def command(self, memory: ObjectMemory, focus: tuple[str, ...] = ()) -> WatchDecision:
-        """The twist for now from the memory and the leading candidates' objects ``focus``."""
+    @staticmethod
+    def ahead_bearings(estimator, distances: tuple[float, ...] = (1.0, 2.0)) -> tuple[float, ...]:
+        """Bearings (rad, observer frame) of the floor points ``distances`` (m) ahead of the
+        performer along its direction of travel (``estimator``: its
+        :class:`inference.estimation.PerformerViewEstimator`): what it moves toward, where the
+        objects it pursues are likely to be. Empty while its heading is unknown."""
+        h, p = estimator.heading, estimator.position
+        if h is None or p is None:
+            return ()
+        return tuple(math.atan2(p[1] + d * math.sin(h), p[0] + d * math.cos(h)) for d in distances)
+
+    def command(self, memory: ObjectMemory, focus: tuple[str, ...] = (), ahead: tuple[float, ...] = ()) -> WatchDecision:
+        """The twist for now from the memory and the leading candidates' objects ``focus``, and
+        the bearings ``ahead`` of the performer (rad) to frame with it while some object is
+        still unknown."""
         perf = [(k, e) for k, e in memory.entries.items() if k.startswith("performer")]
         wz, mode, target = 0.0, "sweep", None
         if perf:
             _, p = min(perf, key=lambda ke: ke[1].age)
             if p.seen:
                 mode = "watch"
-                others = [memory.entries[n].bearing for n in focus if n in memory.entries]
+                others = [memory.entries[n].bearing for n in focus if n in memory.entries] + list(ahead)
                 if not others:
                     # Nothing else to frame: keep the performer near the centre of the image, so
                     # what surrounds it on every side stays in view.

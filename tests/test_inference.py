@@ -122,6 +122,25 @@ def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
     assert set(eng.robots) == {7} and est.g["GoToBall"] >= g["GoToBall"] > 0.0
 
 
+def test_arrival_states_come_from_the_learned_counts(modules):
+    from inference.intention import arrival_states
+
+    for name in modules.names:
+        arrived = arrival_states(modules, name)
+        counts = modules.value_counts(name)
+        n = counts.shape[0]
+        assert arrived, f"{name}: no state from which its task was achieved"
+        for s in arrived:
+            assert counts[s].sum() >= 20 and counts[s, n] / counts[s].sum() >= 0.05
+    # GoToBall has arrived only with the ball in its nearest bin (the last y bin before "unseen").
+    assert arrival_states(modules, "GoToBall") == frozenset({5})
+
+    class NoCounts:
+        pass
+
+    assert arrival_states(NoCounts(), "GoToBall") == frozenset()
+
+
 def test_probabilities_follow_the_selection_and_sum_to_at_most_one():
     from inference.selector import Selection, intention_probabilities
 

@@ -126,3 +126,40 @@ def test_plain_band_climbs_on_a_lopsided_cycle_the_hysteresis_does_not():
             schmitt.update({"A": v})
     assert plain.g["A"] >= 0.5
     assert schmitt.g["A"] <= 0.1 + 1e-9
+
+
+def test_a_stall_costs_g_unless_the_performer_has_arrived():
+    # V rises three times, then stands still: after stall_after unchanged updates g falls by
+    # stall_beta each update, down to 0; with the module "arrived" it keeps its g.
+    stalled = ReliabilityTracker(["A"], beta=0.1, stall_after=2, stall_beta=0.1)
+    arrived = ReliabilityTracker(["A"], beta=0.1, stall_after=2, stall_beta=0.1)
+    for v in (0.0, 1.0, 2.0, 3.0):
+        stalled.update({"A": v})
+        arrived.update({"A": v}, {"A": True})
+    assert stalled.g["A"] == pytest.approx(0.3) and arrived.g["A"] == pytest.approx(0.3)
+    gs = []
+    for _ in range(6):
+        gs.append(stalled.update({"A": 3.0})["A"])
+        arrived.update({"A": 3.0}, {"A": True})
+    assert gs[:2] == [pytest.approx(0.3)] * 2  # within stall_after: unchanged means unchanged
+    assert gs[2] == pytest.approx(0.2) and gs[-1] == 0.0
+    assert arrived.g["A"] == pytest.approx(0.3)
+    # No evidence is not a stall: g stays, and the count starts again.
+    t = ReliabilityTracker(["A"], beta=0.1, stall_after=1, stall_beta=0.1)
+    for v in (0.0, 1.0, 2.0):
+        t.update({"A": v})
+    for _ in range(5):
+        t.update({"A": None})
+    assert t.g["A"] == pytest.approx(0.2)
+    # Off by default: the paper's rule.
+    plain = ReliabilityTracker(["A"], beta=0.1)
+    for v in (0.0, 1.0) + (1.0,) * 20:
+        plain.update({"A": v})
+    assert plain.g["A"] == pytest.approx(0.1)
+
+
+def test_stall_parameters_are_checked():
+    with pytest.raises(ValueError):
+        ReliabilityTracker(["A"], stall_after=-1)
+    with pytest.raises(ValueError):
+        ReliabilityTracker(["A"], stall_beta=float("nan"))

@@ -61,3 +61,24 @@ def test_keeps_clear_of_a_body_that_comes_near_and_stays_on_its_leash():
         d = w.command(m)
     assert d.twist.vx == 0.0 and d.twist.vy == 0.0
     assert math.hypot(*w._home) <= 0.5 + 0.25 * 0.05 + 1e-9
+
+
+class _Estimator:
+    """What ahead_bearings reads of a PerformerViewEstimator: its heading and position."""
+
+    def __init__(self, heading, position):
+        self.heading, self.position = heading, position
+
+
+def test_frames_the_ground_ahead_of_the_performer_while_an_object_is_unknown():
+    w = WatchController(HFOV)
+    # A performer straight ahead at 2 m driving to the observer's left: the point 2 m ahead of
+    # it is at 45 degrees, outside the view; framing it with the performer turns the observer left.
+    ahead = w.ahead_bearings(_Estimator(math.pi / 2.0, (2.0, 0.0)))
+    assert ahead == (pytest.approx(math.atan2(1.0, 2.0)), pytest.approx(math.pi / 4.0))
+    m = _mem(performer_1=(2.0, 0.0))
+    assert w.command(m).twist.wz == 0.0  # the performer centred: no turn without the look-ahead
+    d = w.command(m, (), ahead)
+    assert d.mode == "watch" and 0.0 < d.twist.wz <= w.max_turn
+    # Heading unknown (it has not moved yet): nothing ahead to frame.
+    assert w.ahead_bearings(_Estimator(None, (2.0, 0.0))) == ()
