@@ -210,7 +210,7 @@ class PerformerViewEstimator:
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
                  field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
                  deadband_px: float = 6.0, deadband_rad: float = 0.06, view_margin_rad: float = 0.3,
-                 motion_tau_s: float = 0.8, offset_tau_s: float = OFFSET_TAU_S):
+                 motion_tau_s: float = 0.8, offset_tau_s: float = OFFSET_TAU_S, goal_extent: bool = True):
         #: Hysteresis on "in the performer's view" (rad): an object that was in view leaves it
         #: only beyond half the field of view plus this margin (and is then held at the border).
         #: The estimated azimuth is rough (the heading is an estimate, a far object's rough range
@@ -233,6 +233,8 @@ class PerformerViewEstimator:
         self.object_radius = {BALL: f.ball_radius, TEAMMATE1: f.teammate_radius, TEAMMATE2: f.teammate_radius,
                               YELLOW_GOAL: 0.0, BLUE_GOAL: 0.0}
         self.hfov = 2.0 * math.atan2(self.intr.width / 2.0, self.intr.fx)
+        #: A goal's mouth is seen as a segment (:meth:`_goal_in_view`); False: as its centre point.
+        self.goal_extent = bool(goal_extent)
         self.heading_tau_s = heading_tau_s
         self.min_speed = min_speed
         #: Low-pass (s) on the performer's position BEFORE its motion is taken from its change:
@@ -323,10 +325,13 @@ class PerformerViewEstimator:
                 a = min(1.0, dt / self.offset_tau_s)
                 dx, dy = prev[0] + a * (dx - prev[0]), prev[1] + a * (dy - prev[1])
             self._off[name] = (dx, dy)
-            # The performer sees the object's near side: centre distance less the object's radius.
-            dist = math.hypot(dx, dy) - self.object_radius.get(name, 0.0)
-            az = wrap(point_direction(dx, dy) - heading)
             limit = half + (self.view_margin_rad if name in self._in_view else 0.0)
+            if name in (YELLOW_GOAL, BLUE_GOAL) and self.goal_extent:
+                dist, az = self._goal_in_view(name, dx, dy, points, p, heading, limit)
+            else:
+                # The performer sees the object's near side: centre distance less its radius.
+                dist = math.hypot(dx, dy) - self.object_radius.get(name, 0.0)
+                az = wrap(point_direction(dx, dy) - heading)
             if abs(az) > limit:
                 side = 1 if az > 0 else -1
                 self._prev_side[name] = side
@@ -349,6 +354,37 @@ class PerformerViewEstimator:
             objects.setdefault(name, ObjectView(side=side))
         self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
         return self.last_view
+
+    def _goal_in_view(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float],
+                      heading: float, limit: float) -> tuple[float, float]:
+        """(distance m, azimuth rad) of a goal's mouth as the performer sees it: the mouth is a
+        segment ``goal_width`` wide, not a point, so a performer near a goal and off its centre
+        still sees the part in front of it. The mouth lies across the line between the two
+        goals when the observer knows both (the field's long axis); else across the performer's
+        line of sight to it (face on, the widest it can look). Of the mouth, the part within
+        ``limit`` of the heading: its nearest point's distance and its middle's azimuth; none of
+        it: the centre's azimuth (out of view)."""
+        other = BLUE_GOAL if name == YELLOW_GOAL else YELLOW_GOAL
+        cx, cy = p[0] + dx, p[1] + dy
+        if other in points:
+            ax, ay = points[other][0] - cx, points[other][1] - cy
+        else:
+            ax, ay = -dx, -dy
+        n = math.hypot(ax, ay)
+        if n < 1e-6:
+            return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
+        mx, my = -ay / n, ax / n  # along the mouth
+        half_w = self.field.goal_width / 2.0
+        seen = []
+        for k in range(-4, 5):
+            s = half_w * k / 4.0
+            ox, oy = dx + s * mx, dy + s * my
+            az = wrap(point_direction(ox, oy) - heading)
+            if abs(az) <= limit:
+                seen.append((math.hypot(ox, oy), az))
+        if not seen:
+            return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
+        return min(d for d, _ in seen), (min(a for _, a in seen) + max(a for _, a in seen)) / 2.0
 
     def _deadband(self, name: str, y: float, az: float) -> tuple[float, float]:
         """Backlash on the estimated row (px) and azimuth (rad): a change smaller than the

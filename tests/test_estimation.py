@@ -238,3 +238,30 @@ def test_a_goal_partly_hidden_behind_the_performer_is_centred_over_both_boxes():
     assert _unhidden_column(hidden, perf) == pytest.approx((140.0 + 185.0) / 2.0)
     clear = Track(3, "blue_goal", TrackStatus.CONFIRMED, 220.0, 60.0, 70.0, 30.0, 22.0)
     assert _unhidden_column(clear, perf) == 220.0
+
+
+@pytest.mark.timeout(20)
+def test_a_goal_beside_a_performer_in_front_of_its_post_is_in_view_as_a_mouth_not_a_point():
+    """The mouth is 1.2 m wide: a performer just outside its post (y = 0.75 m, the post at 0.6 m)
+    driving toward the goal line sees the near part of the mouth although the mouth's centre is
+    34-56 degrees off its heading (the point model: out of view all the way)."""
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    ball = (0.0, -1.0)
+    views = {}
+    for extent in (True, False):
+        est = PerformerViewEstimator(MOUNT, INTR, F, goal_extent=extent)
+        for i in range(30):
+            t = i / 30.0
+            pose = Pose2D(F.blue_goal_x + 1.1 - 0.6 * t, 0.75, math.pi)  # ends 0.5 m in front
+            fr = _frame(t, obs, pose, ball)
+            # The observer knows both goals (it saw the yellow one earlier): the mouth lies across
+            # the line between them.
+            pts = {"ball": _rel(obs, *ball), "blue_goal": _rel(obs, F.blue_goal_x, 0.0),
+                   "yellow_goal": _rel(obs, F.yellow_goal_x, 0.0)}
+            views[extent] = est.estimate(fr, fr.of("performer")[0], pts, _rel(obs, pose.x, pose.y))
+    seg, point = views[True].get("blue_goal"), views[False].get("blue_goal")
+    assert not point.in_view
+    assert seg.in_view and seg.azimuth > 0.0  # the mouth is to the performer's left (field -y, facing -x)
+    # Its row is that of the nearest point of the mouth in view (the post, 0.54 m away at the end;
+    # the offsets' low-pass lags a little), nearer than the centre (0.9 m).
+    assert seg.y > floor_row(0.75, MOUNT, INTR)
