@@ -65,12 +65,16 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
 
 
 #: Parameters of :func:`intention_probabilities` (see there), chosen by the Brier score over
-#: the modules and "none" on the tuning trials (geometric, seeds 0-19: the four Table 2 rows, a
-#: still, a wandering and a change-of-mind performer; one frame a second): over gain 2-10, offset
-#: 0.2-0.65, bonus 0-4.5 the best was 6 / 0.5 / 3.0, Brier 0.291 (0.333 with a bonus of 1.5).
-PROB_GAIN = 6.0
-PROB_OFFSET = 0.5
-PROB_NAMED_BONUS = 3.0
+#: the modules and "none" on the procedural families (geometric, seeds 1-2, 40 demonstrations of
+#: each of the seven modules and of "none": the tuning set; the answer at the end of each): over
+#: gain 2-12, offset 0-0.7, bonus 0-4 the best was 4 / 0.2 / 2.0, Brier 0.573 (0.699 with the
+#: earlier 6 / 0.5 / 3.0, which were chosen on the four Table 2 rows, a still, a wandering and a
+#: change-of-mind performer, where "unknown" is right far more often than on the families). The
+#: reliability diagram of the tuning set with them: every bin of 30 or more answers within 0.03
+#: of the diagonal but the top one (0.94 confident, 0.86 right).
+PROB_GAIN = 4.0
+PROB_OFFSET = 0.2
+PROB_NAMED_BONUS = 2.0
 
 
 def intention_probabilities(g: Mapping[str, float], n_variables: Mapping[str, int], selection: Selection,

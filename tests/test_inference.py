@@ -83,7 +83,7 @@ def test_a_still_performer_gives_no_evidence_even_with_everything_in_view(module
         (est,) = eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(), ball, goal)))
     assert est.intention is None and all(g == 0.0 for g in est.g.values())
     assert eng.robots[1].estimator.heading is None
-    assert sum(est.probabilities.values()) < 0.5  # "none of them" is the likeliest
+    assert 1.0 - sum(est.probabilities.values()) > max(est.probabilities.values())  # "none of them" is the likeliest
 
 
 @pytest.mark.timeout(20)
@@ -149,7 +149,9 @@ def test_probabilities_follow_the_selection_and_sum_to_at_most_one():
     p = intention_probabilities(g, nv, Selection(("ShootBlue", "GoToBall"), "ShootBlue"))
     assert p["ShootBlue"] > p["GoToBall"] > p["GoToBlue"] and sum(p.values()) <= 1.0
     none = intention_probabilities({k: 0.0 for k in g}, nv, Selection((), None))
-    assert 1.0 - sum(none.values()) > 0.5
+    # All g at 0: "none of them" is the likeliest single outcome (not a certainty: calibrated on
+    # demonstrations where most "unknown" answers missed an intention).
+    assert 1.0 - sum(none.values()) > max(none.values())
 
 
 def _require_value_function(modules, truth):
