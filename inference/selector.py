@@ -58,10 +58,13 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
     tied = lambda n: g[n] >= top - band - G_TIE
     key = lambda n: (not tied(n), -n_variables.get(n, 0) if tied(n) else 0, -round(g[n] / G_TIE),
                      -n_variables.get(n, 0), -rise.get(n, 0.0), rank.get(n, len(rank)))
-    cands.sort(key=key)
     # A candidate is named only once its g has reached ``name_level``: below it, a few more rises
-    # than falls is what a performer with no intention shows too (its V goes up and down).
-    return Selection(tuple(cands), cands[0] if g[cands[0]] >= name_level - G_TIE else None)
+    # than falls is what a performer with no intention shows too (its V goes up and down). The
+    # ranking (and the band of equal support) is among the nameable ones, so a weakly supported
+    # specific module never hides a nameable one; the rest follow in the same order.
+    below = lambda n: g[n] < name_level - G_TIE
+    cands.sort(key=lambda n: (below(n),) + key(n))
+    return Selection(tuple(cands), None if below(cands[0]) else cands[0])
 
 
 #: Parameters of :func:`intention_probabilities` (see there), chosen by the Brier score over

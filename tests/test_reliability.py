@@ -163,3 +163,18 @@ def test_stall_parameters_are_checked():
         ReliabilityTracker(["A"], stall_after=-1)
     with pytest.raises(ValueError):
         ReliabilityTracker(["A"], stall_beta=float("nan"))
+
+
+def test_a_weakly_supported_specific_module_never_hides_a_nameable_one():
+    # GoToYellow has reached the name level; ShootYellow (more specific, inside the band of equal
+    # support) has not: GoToYellow is named, ShootYellow stays a candidate behind it.
+    g = {"GoToYellow": 0.5, "ShootYellow": 0.1}
+    nv = {"GoToYellow": 1, "ShootYellow": 3}
+    sel = select_intention(g, nv, level=0.1, band=0.5, name_level=0.3)
+    assert sel.intention == "GoToYellow" and sel.candidates == ("GoToYellow", "ShootYellow")
+    # Both nameable and equally supported: the more specific one wins, as before.
+    sel = select_intention({"GoToYellow": 0.5, "ShootYellow": 0.3}, nv, level=0.1, band=0.5, name_level=0.3)
+    assert sel.intention == "ShootYellow"
+    # Nothing nameable: unknown, the candidates still listed for the watcher.
+    sel = select_intention({"GoToYellow": 0.2, "ShootYellow": 0.1}, nv, level=0.1, band=0.5, name_level=0.3)
+    assert sel.intention is None and sel.candidates == ("ShootYellow", "GoToYellow")
