@@ -71,6 +71,11 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
             for k in ks:
                 groups.setdefault(of(demos[k]), []).append(results[k].methods["value"].success)
             entry[key] = {g: {"successes": sum(v), "trials": len(v)} for g, v in sorted(groups.items())}
+        # Where the observer physically could not see what the truth needs: the demonstrations in
+        # which it never had every object of the truth's module (counted, never dropped).
+        blind = [k for k in ks if results[k].performers and results[k].performers[0].evidence_share == 0.0]
+        entry["never_had_objects"] = {"trials": len(blind), "share": round(len(blind) / len(ks), 4) if ks else 0.0,
+                                      "successes": sum(results[k].methods["value"].success for k in blind)}
         doc["scenarios"].append(entry)
         first = next((results[k] for k in ks if results[k].series is not None), None)
         if first is not None:
@@ -83,6 +88,7 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
         doc["demonstrations"].append({
             **{key: d[key] for key in ("family", "file", "seed", "manner", "out_of_view", "detection_px", "drop_rate")},
             "task_done": r.task_done, "duration_s": round(r.duration_s, 3),
+            "evidence_share": r.performers[0].evidence_share if r.performers else None,
             "final": {m: r.methods[m].final for m in r.methods},
             "success": {m: r.methods[m].success for m in r.methods},
             "time_to_correct_s": {m: r.methods[m].time_to_correct_s for m in r.methods},
@@ -172,16 +178,18 @@ def plot_calibration(doc: dict, path: Path) -> Path:
 
 def _print(doc: dict) -> None:
     print(f"{'family':<16} {'trials':>6} {'value':>6} {'ci95':>11} {'transition':>10} {'learned':>8} {'smooth':>7} "
-          f"{'waypts':>7} {'still':>6} {'wander':>7} {'out-of-view':>11}")
+          f"{'waypts':>7} {'still':>6} {'wander':>7} {'out-of-view':>11} {'never-had':>9}")
     for s in doc["scenarios"]:
         v, t = s["methods"]["value"], s["methods"]["transition"]
         bm = s["by_manner"]
         cell = lambda g: f"{bm[g]['successes']}/{bm[g]['trials']}" if g in bm else "-"
         ov = s["by_start_in_view"].get("out")
         ov_cell = f"{ov['successes']}/{ov['trials']}" if ov else "-"
+        nh = s.get("never_had_objects")
+        nh_cell = f"{nh['trials']}" if nh and s["name"] != "none" else "-"
         print(f"{s['name']:<16} {s['trials']:>6} {100 * v['rate']:>5.0f}% [{100 * v['ci95'][0]:>3.0f},{100 * v['ci95'][1]:>4.0f}] "
               f"{100 * t['rate']:>9.0f}% {cell('learned'):>8} {cell('smooth'):>7} {cell('waypoints'):>7} {cell('still'):>6} "
-              f"{cell('wander'):>7} {ov_cell:>11}")
+              f"{cell('wander'):>7} {ov_cell:>11} {nh_cell:>9}")
     print(f"Brier (value): {doc['brier']['value']}, (transition): {doc['brier']['transition']}; probabilities "
           f"{doc['probability_source']}")
     print("confusion (value), truth -> {answer: count}:")

@@ -43,9 +43,11 @@ def summarise(name: str, truth: str, trials: list, phased: bool = False) -> dict
         rs = [p.methods[m] for p in perf]
         k = sum(r.success for r in rs)
         ttc = [r.time_to_correct_s for r in rs if r.time_to_correct_s is not None]
+        tfm = [r.time_from_move_s for r in rs if r.time_from_move_s is not None]
         lo, hi = wilson(k, len(rs))
         methods[m] = {"successes": k, "rate": round(k / len(rs), 4) if rs else 0.0, "ci95": [round(lo, 4), round(hi, 4)],
                       "median_time_to_correct_s": round(statistics.median(ttc), 3) if ttc else None,
+                      "median_time_from_move_s": round(statistics.median(tfm), 3) if tfm else None,
                       "stability": round(statistics.fmean(r.stability for r in rs), 4) if rs else 0.0}
         if phased:
             sl = [r.switch_latency_s for r in rs if r.switch_latency_s is not None]
@@ -149,16 +151,16 @@ def table_markdown(doc: dict, paper: dict) -> str:
     lines = [f"# Table 2: intention inference success (camera: {doc['camera']}, noise x{doc['noise_scale']}, "
              f"drop rate {doc['drop_rate'] if doc['drop_rate'] is not None else 'as in the scenario'})", "",
              "| Demonstration | trials | Proposed (ours) | Proposed (paper) | State trans. prob. (ours) | State trans. prob. (paper) "
-             "| median time to correct, ours (s) | stability, ours |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| median time to correct, ours (s) | from the performer's first move (s) | stability, ours |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for s in doc["scenarios"]:
         v, t = s["methods"]["value"], s["methods"]["transition"]
         pv, pt = paper.get(s["name"], (None, None))
         fmt = lambda m: f"{100 * m['rate']:.0f} % [{100 * m['ci95'][0]:.0f}, {100 * m['ci95'][1]:.0f}]"
         pc = lambda x: f"{100 * x:.0f} %" if x is not None else "-"
-        ttc = v["median_time_to_correct_s"]
+        ttc, tfm = v["median_time_to_correct_s"], v.get("median_time_from_move_s")
         lines.append(f"| {s['name']} | {s['trials']} | {fmt(v)} | {pc(pv)} | {fmt(t)} | {pc(pt)} | "
-                     f"{ttc if ttc is not None else '-'} | {v['stability']:.2f} |")
+                     f"{ttc if ttc is not None else '-'} | {tfm if tfm is not None else '-'} | {v['stability']:.2f} |")
     lines += ["", "Proposed = estimated state value (this repository's `inference.intention`); state trans. prob. = "
               "coordinate transformation + tracing state-transition probabilities (`inference.baseline`). "
               "A trial succeeds when the intention inferred at the end of the demonstration is the truth."]
@@ -222,12 +224,13 @@ def _check(args) -> None:
 
 
 def _print(doc: dict) -> None:
-    print(f"{'scenario':<22} {'trials':>6} {'value':>7} {'ci95':>13} {'t_correct':>9} {'stab':>5} {'transition':>10} {'ci95':>13}")
+    print(f"{'scenario':<22} {'trials':>6} {'value':>7} {'ci95':>13} {'t_correct':>9} {'t_move':>6} {'stab':>5} {'transition':>10} {'ci95':>13}")
     for s in doc["scenarios"]:
         v, t = s["methods"]["value"], s["methods"]["transition"]
-        ttc = v["median_time_to_correct_s"]
+        ttc, tfm = v["median_time_to_correct_s"], v.get("median_time_from_move_s")
         print(f"{s['name']:<22} {s['trials']:>6} {100 * v['rate']:>6.0f}% [{100 * v['ci95'][0]:>3.0f}, {100 * v['ci95'][1]:>3.0f}] "
-              f"{(f'{ttc:.2f}' if ttc is not None else '-'):>9} {v['stability']:>5.2f} {100 * t['rate']:>9.0f}% "
+              f"{(f'{ttc:.2f}' if ttc is not None else '-'):>9} {(f'{tfm:.2f}' if tfm is not None else '-'):>6} "
+              f"{v['stability']:>5.2f} {100 * t['rate']:>9.0f}% "
               f"[{100 * t['ci95'][0]:>3.0f}, {100 * t['ci95'][1]:>3.0f}]")
 
 

@@ -614,6 +614,10 @@ class MethodResult:
     switch_latency_s: float | None = None
     probabilities: dict | None = None
     probabilities_published: bool = False  # the inference published them (else derived from g)
+    #: s from the performer's first move (its true position MOVE_M from its start) to the first
+    #: frame naming the truth; None if never named or it never moved. Before it moves, no
+    #: method that presumes nothing can know more than "unknown".
+    time_from_move_s: float | None = None
 
 
 @dataclass
@@ -626,6 +630,10 @@ class PerformerResult:
     truth: str
     methods: dict[str, MethodResult]
     task_done: bool
+    #: Share of the frames in which the proposed method had (seen or remembered) every object of
+    #: the truth's module, with the performer's heading known: 0 = the observer never had what it
+    #: needs. None for truth "none".
+    evidence_share: float | None = None
 
 
 @dataclass
@@ -794,6 +802,9 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     ctrls = [controller(k, 0) for k in range(len(specs))]
     observer_cmd = None  # the observer's own twist since the last frame: its odometry (None before the first)
     done_at: list[float | None] = [None] * len(specs)
+    moved_at: list[float | None] = [None] * len(specs)  # the first move (ground truth, scoring only)
+    had_objects = [0] * len(specs)  # frames in which the value method had the truth module's objects
+    start_xy = [None] * len(specs)
     reached = [False] * len(specs)  # a go-to task's arrival (the demonstration goes on)
     cam = None
     if camera == "rendered":
@@ -812,6 +823,12 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
         for i in range(n_frames):
             state = world.snapshot()
             t = world.time
+            for k in range(len(specs)):
+                pose = state.robots[robots[k]]
+                if start_xy[k] is None:
+                    start_xy[k] = (pose.x, pose.y)
+                elif moved_at[k] is None and math.hypot(pose.x - start_xy[k][0], pose.y - start_xy[k][1]) >= MOVE_M:
+                    moved_at[k] = t
             # The performers act.
             for k, spec in enumerate(specs):
                 if done_at[k] is not None:
@@ -838,6 +855,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                     e = _main_estimate(ests[m]) if matcher is None else matcher.estimate_of(robots[k], ests[m])
                     last_est[k][m] = e
                     answers[k][m].append(e.intention if e else None)
+                    if m == "value" and e is not None and e.track_id in engine.robots and specs[k].truth in engine.objects:
+                        had_objects[k] += engine.objects[specs[k].truth] <= engine.robots[e.track_id].estimator.last_observed
             if series is not None and done_at[0] is None:
                 value = last_est[0]["value"]
                 series["t"].append(t)
@@ -869,10 +888,13 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
             if spec.phased:
                 r.switch_latency_s = switch_latency(times[k], answers[k][m], spec.truth, spec.last_phase_start_s)
             r.probabilities = intention_probabilities(last_est[k][m], modules.names)
+            if r.time_to_correct_s is not None and moved_at[k] is not None:
+                r.time_from_move_s = max(0.0, r.time_to_correct_s - moved_at[k])
             published = getattr(last_est[k][m], "probabilities", None)
             r.probabilities_published = isinstance(published, dict) and bool(published)
             per[m] = r
-        results.append(PerformerResult(robots[k], spec.truth, per, done_at[k] is not None or reached[k]))
+        share = (round(had_objects[k] / len(times[k]), 4) if times[k] else 0.0) if spec.truth in engine.objects else None
+        results.append(PerformerResult(robots[k], spec.truth, per, done_at[k] is not None or reached[k], share))
     dropped = {"value": dict(engine.dropped), "transition": dict(baseline.dropped)}
     all_times = [x for ts in times for x in ts]
     return TrialResult(scenario.name, scenario.truth, seed, max(all_times) if all_times else 0.0, results[0].task_done,
@@ -884,6 +906,9 @@ def _main_estimate(ests):
     the one with the oldest track id (the longest-lived)."""
     return min(ests, key=lambda e: e.track_id) if ests else None
 
+
+#: How far (m) a performer's true position must get from its start to count as its first move.
+MOVE_M = 0.05
 
 #: Tasks that are achieved by arriving somewhere: counted as done, but the demonstration goes on.
 _ARRIVALS = ("GoToBall", "GoToYellow", "GoToBlue")
