@@ -95,6 +95,7 @@ class ReliabilityTracker:
             raise ValueError(f"stall_after must be >= 0 and stall_beta within [0, 1], got {stall_after!r}, {stall_beta!r}")
         self.stall_after, self.stall_beta = int(stall_after), float(stall_beta)
         self._still: dict[str, int] = {n: 0 for n in self.names}
+        self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
         for name in self.names:
@@ -102,17 +103,24 @@ class ReliabilityTracker:
             if v is not None and not math.isfinite(v):
                 v = None
             prev = self._v[name]
+            here = bool(arrived and arrived.get(name))
+            if here and self._at[name] and v is not None:
+                # Arrived then and now: the task is achieved; V moving between the states where
+                # it is achieved (a learned table's few-percent steps there) is neither progress
+                # nor regress.
+                self._still[name] = 0
+                continue
             self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
             changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
             if v is not None and (not self.hysteresis or prev is None or changed):
-                self._v[name] = v
+                self._v[name], self._at[name] = v, here
             if v is None or prev is None or changed:
                 self._still[name] = 0
             elif self.stall_after:
                 # Unchanged: a performer pursuing this task would be making progress, unless it
-                # has arrived (V at the task's done level).
+                # has arrived.
                 self._still[name] += 1
-                if self._still[name] > self.stall_after and not (arrived and arrived.get(name)):
+                if self._still[name] > self.stall_after and not here:
                     self.g[name] = max(0.0, self.g[name] - self.stall_beta)
         return dict(self.g)
 
@@ -120,3 +128,4 @@ class ReliabilityTracker:
         self.g = {n: self._initial for n in self.names}
         self._v = {n: None for n in self.names}
         self._still = {n: 0 for n in self.names}
+        self._at = {n: False for n in self.names}

@@ -135,7 +135,7 @@ def test_a_stall_costs_g_unless_the_performer_has_arrived():
     arrived = ReliabilityTracker(["A"], beta=0.1, stall_after=2, stall_beta=0.1)
     for v in (0.0, 1.0, 2.0, 3.0):
         stalled.update({"A": v})
-        arrived.update({"A": v}, {"A": True})
+        arrived.update({"A": v}, {"A": v == 3.0})  # arrives with the last rise
     assert stalled.g["A"] == pytest.approx(0.3) and arrived.g["A"] == pytest.approx(0.3)
     gs = []
     for _ in range(6):
@@ -178,3 +178,19 @@ def test_a_weakly_supported_specific_module_never_hides_a_nameable_one():
     # Nothing nameable: unknown, the candidates still listed for the watcher.
     sel = select_intention({"GoToYellow": 0.2, "ShootYellow": 0.1}, nv, level=0.1, band=0.5, name_level=0.3)
     assert sel.intention is None and sel.candidates == ("ShootYellow", "GoToYellow")
+
+
+def test_moving_between_arrival_states_is_neither_progress_nor_regress():
+    # A go-to module's V peaks one bin before the goal (a learned table: 0.79, 0.78, 0.76 in its
+    # three arrival states): a performer that arrives and drives on to the goal line must not
+    # lose g for it; leaving the arrival states is a fall again.
+    t = ReliabilityTracker(["A"], beta=0.1, eps=0.001, hysteresis=True)
+    for v in (0.2, 0.4, 0.6):
+        t.update({"A": v}, {"A": False})
+    t.update({"A": 0.79}, {"A": True})  # arriving is a rise
+    assert t.g["A"] == pytest.approx(0.3)
+    for v in (0.78, 0.76, 0.78, 0.76):
+        t.update({"A": v}, {"A": True})
+    assert t.g["A"] == pytest.approx(0.3)
+    t.update({"A": 0.6}, {"A": False})  # drove away from the goal
+    assert t.g["A"] == pytest.approx(0.2)
