@@ -73,8 +73,9 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
 #: gain 2-12, offset 0-0.7, bonus 0-4 the best was 4 / 0.2 / 2.0, Brier 0.573 (0.699 with the
 #: earlier 6 / 0.5 / 3.0, which were chosen on the four Table 2 rows, a still, a wandering and a
 #: change-of-mind performer, where "unknown" is right far more often than on the families). The
-#: reliability diagram of the tuning set with them: every bin of 30 or more answers within 0.03
-#: of the diagonal but the top one (0.94 confident, 0.86 right).
+#: reliability diagram of the tuning set with them (with the engine as it was fitted): every bin
+#: of 30 or more answers within 0.03 of the diagonal but the top one (0.94 confident, 0.86
+#: right); docs/results.md has it on the seeds that took no part.
 PROB_GAIN = 4.0
 PROB_OFFSET = 0.2
 PROB_NAMED_BONUS = 2.0
