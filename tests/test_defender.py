@@ -1,7 +1,9 @@
 """The defender role: pure geometry (blocking points on the shot line and pass lane, hold on GoTo
-and unknown, keep-out, bounded speeds), losing the performer (hold, search, stop on stale
-intentions through the real arbiter), the role refused when unknown, the decision topic over a
-real zenoh session from a real daemon, and a small ``bench defend`` run."""
+and unknown, keep-out with clearance, bounded speeds and closing speeds round every body, a body
+below the image kept near), losing the performer (hold still, search both ways, stop on stale
+intentions through the real arbiter and through the whole daemon), the role refused when
+unknown, the decision topic over a real zenoh session from a real daemon, the trial probe's touch
+records in a real PyBullet world, and a small ``bench defend`` run (and its refused options)."""
 import dataclasses
 import json
 import math
@@ -13,8 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intentbot.roles.defender import (Decision, DefenderParams, DefenderRole, Scene, base_twist, blocking_point,
-                                      decide, drive_twist, intercept_point, keep_out, obstacles)
+from intentbot.roles.defender import (Decision, DefenderParams, DefenderRole, Scene, approach_limit, base_twist,
+                                      blocking_point, clearance, decide, drive_twist, intercept_point, keep_out,
+                                      obstacles)
 from intentbot.safety import BaseArbiter, Limits
 from robot.camera_model import project_field_points
 from robot.config import ConfigError, load_config
@@ -81,22 +84,76 @@ def test_goto_and_unknown_hold_and_watch(intention):
     assert tw.wz != 0.0  # and turns toward it
 
 
-@settings(max_examples=300, deadline=None)
-@given(pose=pose_st, target=st.tuples(coord, coord), perf=st.tuples(coord, coord), mate=st.tuples(coord, coord),
-       heading=st.floats(-math.pi, math.pi))
-def test_speeds_bounded_and_never_toward_a_keepout_disc(pose, target, perf, mate, heading):
-    sc = Scene(pose, ball=None, performer=perf, objects={"teammate1": mate})
+def _odometry_velocity(pose, tw):
+    """A robot-frame twist's translation in the odometry frame (m/s)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy
+
+
+@settings(max_examples=500, deadline=None)
+@given(pose=pose_st, target=st.tuples(coord, coord), perf=st.tuples(coord, coord), mate1=st.tuples(coord, coord),
+       mate2=st.tuples(coord, coord), ball=st.tuples(coord, coord), heading=st.floats(-math.pi, math.pi))
+def test_speeds_bounded_and_never_closing_on_a_body_too_fast(pose, target, perf, mate1, mate2, ball, heading):
+    """Whatever the target and wherever the performer, both teammates and the ball are: the speeds
+    are bounded, the defender closes on no body faster than the approach limit (none within the
+    slide margin of a keep-out rim, none inside a disc), and it is slow near a body."""
+    sc = Scene(pose, ball=ball, performer=perf, objects={"teammate1": mate1, "teammate2": mate2})
     tw = drive_twist(sc, Decision(target, heading, "t"), P)
     assert math.hypot(tw.vx, tw.vy) <= P.max_speed + 1e-9
     assert abs(tw.wz) <= P.max_turn + 1e-9
-    # robot-frame velocity back to the odometry frame
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    vx, vy = c * tw.vx - s * tw.vy, s * tw.vx + c * tw.vy
-    discs = obstacles(sc, P)
-    for (cx, cy), r in discs:
+    vx, vy = _odometry_velocity(pose, tw)
+    near = False
+    for (cx, cy), r in obstacles(sc, P, ball=True):
         d = math.hypot(cx - pose[0], cy - pose[1])
-        if d < r + P.slide_margin and d > 1e-6 and len(discs) == 1:
-            assert vx * (cx - pose[0]) + vy * (cy - pose[1]) <= 1e-9  # never closer to it
+        if d < 1e-6:
+            continue
+        toward = (vx * (cx - pose[0]) + vy * (cy - pose[1])) / d
+        assert toward <= approach_limit(d, r, P) + 1e-9, (d, r, toward)
+        if d < r + P.slide_margin:
+            assert toward <= 1e-9  # never closer to it
+            near = True
+    if near:
+        assert math.hypot(vx, vy) <= P.near_speed + 1e-9
+
+
+def test_approach_limit_slows_down_before_the_rim():
+    r = P.keepout_performer
+    assert approach_limit(r + P.slide_margin - 1e-9, r, P) == 0.0 == approach_limit(r - 0.1, r, P)
+    assert 0.0 < approach_limit(r + P.slide_margin + 0.1, r, P) < approach_limit(r + P.slide_margin + 0.3, r, P)
+
+
+def test_driving_at_a_standing_performer_stops_short_of_it_in_closed_loop():
+    """The pure twist integrated in a loop (10 ms steps) toward a target behind the performer:
+    the defender goes round, never nearer than the keep-out rim, and arrives."""
+    perf, target = (1.0, 0.0), (2.0, 0.0)
+    pose = (0.0, 0.02, 0.0)
+    closest = math.inf
+    for _ in range(2000):
+        sc = Scene(pose, performer=perf, objects={"teammate1": (1.0, -0.9)})
+        tw = drive_twist(sc, Decision(target, 0.0, "t"), P)
+        vx, vy = _odometry_velocity(pose, tw)
+        pose = (pose[0] + vx * 0.01, pose[1] + vy * 0.01, pose[2] + tw.wz * 0.01)
+        closest = min(closest, math.dist(pose[:2], perf))
+        assert math.dist(pose[:2], (1.0, -0.9)) >= P.keepout_teammate - 0.01
+    assert closest >= P.keepout_performer - 0.01
+    assert math.dist(pose[:2], target) < 0.1  # it got there, round the performer
+
+
+@settings(max_examples=200, deadline=None)
+@given(me=st.tuples(coord, coord), ball=st.tuples(coord, coord), perf=st.tuples(coord, coord),
+       mate=st.tuples(coord, coord), intention=st.sampled_from(["ShootBlue", "ShootYellow", "PassToTeammate1"]))
+def test_a_blocking_target_keeps_its_clearance_from_the_performer(me, ball, perf, mate, intention):
+    """The target of a shot or pass is never inside a keep-out disc grown by the clearance the drive
+    needs to reach it (projected out; one disc at a time, as overlapping discs may leave no room)."""
+    sc = Scene((me[0], me[1], 0.0), ball=ball, performer=perf,
+               objects={"blue_goal": (-3.0, 0.0), "yellow_goal": (3.0, 0.0), "teammate1": mate})
+    d = decide("intention", intention, sc, P)
+    assert d.target_xy is not None
+    discs = obstacles(sc, P, ball=True)
+    grown = [(c, r + clearance(P)) for c, r in discs]
+    if all(math.dist(a[0], b[0]) > a[1] + b[1] for i, a in enumerate(grown) for b in grown[i + 1:]):
+        for c, r in grown:
+            assert math.dist(d.target_xy, c) >= r - 1e-6
 
 
 @settings(max_examples=200, deadline=None)
@@ -171,6 +228,29 @@ def test_the_tracks_give_positions_in_the_odometry_frame():
     assert math.hypot(*role.memory.ball_vel) < 0.3
 
 
+def test_a_performer_cut_by_the_image_bottom_is_kept_near_not_at_its_old_range():
+    """The performer seen whole at 1.5 m, then so near that its floor contact is below the image:
+    the role keeps it on its new bearing no farther than the image's bottom row allows (inside
+    the slide band of its keep-out), not at the old range, so it does not drive at it."""
+    role = DefenderRole(MOUNT, INTR)
+    pose = (0.0, 0.0, 0.0)
+    role.on_tracks(TrackFrame(0.0, 1, 320, 240, (_track("performer", 2, (1.5, 0.0), pose, 0.0),)), 0.0)
+    assert abs(math.dist(role.memory.pos["performer"], (1.5, 0.0))) < 0.05
+    cut = Track(2, "performer", TrackStatus.CONFIRMED, 160.0, 200.0, 240.0, 60, 40, age_s=1.0, since_seen_s=0.0)
+    role.on_tracks(TrackFrame(0.1, 2, 320, 240, (cut,)), 0.1)
+    px, py = role.memory.pos["performer"]
+    bound = role.memory.cut_range(cut)
+    assert math.hypot(px, py) <= bound + 1e-9 < P.keepout_performer + P.slide_margin
+    assert abs(py) < 0.02  # its bearing: straight ahead
+    sc = role.scene(0.1)
+    tw = drive_twist(sc, Decision((2.0, 0.0), 0.0, "t"), P)
+    assert (tw.vx * px + tw.vy * py) / math.hypot(px, py) <= 1e-9  # it does not drive at it (it goes round)
+    # first seen already cut: known at that bound at once
+    role2 = DefenderRole(MOUNT, INTR)
+    role2.on_tracks(TrackFrame(0.1, 2, 320, 240, (cut,)), 0.1)
+    assert abs(math.hypot(*role2.memory.pos["performer"]) - bound) < 1e-9
+
+
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():
     clock = Clock()
     arbiter = BaseArbiter(Limits(), clock=clock)
@@ -213,6 +293,161 @@ def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base(
     clock.t += Limits().stale_after_s + 0.1
     tw, dec = step()
     assert tw == Twist()
+
+
+def test_losing_the_performer_while_blocking_holds_position_and_sweeps_both_ways():
+    """The role drives to a blocking point; the performer leaves the view: it stops translating at
+    once (the shot it was blocking still remembered), turns toward where the performer was, and
+    the sweep that follows turns one way, then the other."""
+    role = DefenderRole(MOUNT, INTR, strategy="intention")
+    pose = (0.5, 0.0, math.pi)
+    ball, perf, goal = (-1.2, 0.3), (-0.8, 0.4), (-3.0, 0.0)
+    role.set_pose(pose)
+    t = 10.0
+
+    def frame(with_performer: bool):
+        tracks = [_track("ball", 1, ball, pose, t), _track("blue_goal", 3, goal, pose, t)]
+        if with_performer:
+            tracks.append(_track("performer", 2, perf, pose, t))
+        role.on_tracks(TrackFrame(t, 1, 320, 240, tuple(tracks)), t)
+
+    for _ in range(5):
+        frame(True)
+        role.on_intention("ShootBlue", t)
+        t += 0.033
+    assert {"ball", "performer", "blue_goal"} <= set(role.memory.pos)
+    tw, dec = role.tick(t)
+    assert dec.reason.startswith("ShootBlue") and math.hypot(tw.vx, tw.vy) > 0.3  # on its way
+    while t < 10.2 + P.lost_after_s:
+        frame(False)
+        role.on_intention(None, t)
+        t += 0.033
+    tw, dec = role.tick(t)
+    assert role.intention == "ShootBlue"  # still the threat it acts on...
+    assert dec.reason.startswith("search") and tw.vx == 0.0 and tw.vy == 0.0  # ...but it holds still
+    lost_at = t
+    turns = []
+    for k in range(int((P.search_turn_s + 2.2 * P.sweep_period_s) / 0.1)):
+        t = lost_at + 0.1 * k
+        frame(False)
+        tw, dec = role.tick(t)
+        assert tw.vx == 0.0 and tw.vy == 0.0 and dec.reason.startswith("search")
+        if dec.reason == "search: sweeping":
+            turns.append(math.copysign(1.0, tw.wz) if abs(tw.wz) > 0.1 else 0.0)
+        pose = (pose[0], pose[1], pose[2] + tw.wz * 0.1)  # it turns as it asked
+        role.set_pose(pose)
+    assert 1.0 in turns and -1.0 in turns  # both ways
+    first = turns.index(turns[0] * -1.0)
+    assert all(x == turns[0] for x in turns[:first])  # one way for a sweep period, then back
+
+
+@pytest.mark.timeout(90)
+def test_the_daemon_stops_a_driving_defender_when_its_intentions_go_stale(can_channel):
+    """The whole daemon with the defender role (oracle: it wants to drive whatever the intentions
+    say) and an external inference, played by this test over zenoh: while intentions arrive the
+    role drives the wheels; when they stop the base stops within the stale limit, though the
+    role still wants to move."""
+    import random
+    import threading
+    import time
+
+    from intentbot.daemon import Daemon, DaemonOptions
+    from intentbot.experiments.defend import DEFEND_DIR
+    from intentbot.experiments.scenario import load_scenario
+    from robot import wire, zenoh_net
+
+    cfg = load_config(None)
+    cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, channel=can_channel),
+                              camera=dataclasses.replace(cfg.camera, render="geometric"))
+    layout = load_scenario(DEFEND_DIR / "shoot_blue.toml").sample_layout(random.Random(0))
+    ep = endpoint(free_port())
+    d = Daemon(cfg, DaemonOptions(sim=True, listen=[ep], activate=True, inference="external", performer=None,
+                                  role="defender", role_strategy="oracle", role_oracle="ShootBlue",
+                                  layout=layout)).start()
+    tool = zenoh_net.open_session(connect=[ep])
+    feeding = threading.Event()
+    feeding.set()
+    stop = threading.Event()
+
+    def inference():
+        while not stop.is_set():
+            if feeding.is_set():
+                intent.put(wire.IntentionMessage((), robot_id=d.robot_id))
+            time.sleep(0.05)
+
+    moving = lambda: any(abs(s.commanded_velocity) > 0.05 for s in d.motors.states())
+    th = None
+    try:
+        intent = zenoh_net.Publisher(tool, d.robot_id, "inference/intention")
+        assert intent.wait_matched(10.0)
+        th = threading.Thread(target=inference, daemon=True)
+        th.start()
+        assert wait_for(lambda: d.role.last.reason.startswith("ShootBlue") and moving(), 20.0) is not None, \
+            f"the defender never drove: {d.role.last.reason}, {d.arbiter.decide().reason}"
+        feeding.clear()
+        t_stop = wait_for(lambda: not moving(), 3.0)
+        assert t_stop is not None and t_stop < Limits().stale_after_s + 0.5, t_stop
+        assert d.arbiter.decide().reason == "inference stale"
+        role_twist, dec = d.role.tick(time.time())
+        assert dec.reason.startswith("ShootBlue") and math.hypot(role_twist.vx, role_twist.vy) > 0.05  # it still wants to
+        time.sleep(0.3)
+        assert not moving()  # and stays stopped
+    finally:
+        stop.set()
+        if th is not None:
+            th.join(2.0)
+        tool.close()
+        d.stop()
+
+
+class _StraightPerformer:
+    """The performer's controller for a probe test: drives straight ahead at ``speed`` m/s (the
+    trial's smooth controller walks round the ball; this one walks into whatever is in front)."""
+
+    def __init__(self, speed: float):
+        self.speed = speed
+
+    def command(self, _state, _name):
+        return Twist(self.speed, 0.0, 0.0)
+
+
+def _probe_run(layout, defender_twist: Twist, performer_speed: float, seconds: float = 3.0):
+    from intentbot.experiments.defend import TrialProbe
+    from sim_backend.world import World
+
+    world = World(layout=layout)
+    try:
+        probe = TrialProbe("ShootBlue", layout, seconds)
+        probe.controller = _StraightPerformer(performer_speed)
+        probe.go.set()
+        world.set_robot_twist("observer", defender_twist)
+        while not probe.done.is_set():
+            world.step()
+            probe(world)
+        return probe
+    finally:
+        world.close()
+
+
+def test_the_probe_says_which_body_was_touched_and_who_moved():
+    """A real PyBullet world: the defender driving into a teammate is a touch of ``teammate1``
+    with the defender moving toward it; the performer driving into a standing defender is a touch
+    of the performer with the defender not moving toward it."""
+    from robot.field import Pose2D, WorldLayout
+
+    far = Pose2D(-2.0, -1.5, 0.0)
+    lay = WorldLayout(performer=far, observer=Pose2D(0.0, 1.4, math.pi), ball=(2.0, -1.0),
+                      teammate1=(-1.0, 1.4), teammate2=(-1.0, -1.4))
+    probe = _probe_run(lay, Twist(0.5, 0.0, 0.0), 0.0)
+    assert probe.collisions >= 1
+    t = probe.touches[0]
+    assert t["body"] == "teammate1" and t["defender_moving_toward"] and 0.4 < t["defender_toward_m_s"] < 0.6
+    lay = WorldLayout(performer=Pose2D(-1.0, 0.0, 0.0), observer=Pose2D(0.0, 0.0, math.pi / 2), ball=(2.0, -1.0),
+                      teammate1=(-1.0, 1.4), teammate2=(-1.0, -1.4))
+    probe = _probe_run(lay, Twist(), 0.5)
+    t = probe.touches[0]
+    assert t["body"] == "performer" and not t["defender_moving_toward"] and abs(t["defender_toward_m_s"]) < 0.05
+    assert 0.4 < t["body_toward_m_s"] < 0.6
 
 
 # --- the role in the config and the daemon ------------------------------------------------------------
@@ -270,13 +505,27 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     for r in data["rows"]:
         assert r["trials"] == 1 and set(r["strategies"]) == {"intention", "reactive", "oracle", "still"}
         for m in r["strategies"].values():
-            assert set(m) == {"blocks", "rate", "ci95", "median_start_s", "collisions"}
+            assert set(m) == {"blocks", "rate", "ci95", "median_start_s", "collisions", "collisions_by_body",
+                              "collisions_defender_moving", "touches"}
+            assert set(m["collisions_by_body"]) == {"performer", "teammate1", "teammate2"}
+            assert m["collisions"] >= max(m["collisions_by_body"].values())
+            assert m["collisions"] >= m["collisions_defender_moving"]
+            assert len(m["touches"]) >= m["collisions"]
             assert 0.0 <= m["ci95"][0] <= m["rate"] <= m["ci95"][1] <= 1.0
         assert r["strategies"]["still"]["median_start_s"] is None  # it never moves
         assert r["strategies"]["oracle"]["median_start_s"] is not None  # told at t = 0, it moves
     assert "| ShootBlue |" in (tmp_path / "defend.md").read_text()
     for _, stem in ROWS:
         assert (tmp_path / f"{stem}.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("option,value", [("--rows", "ShootBlue,Goalie"), ("--strategies", "oracle,psychic"),
+                                          ("--rows", ",")])
+def test_bench_defend_refuses_an_unknown_row_or_strategy(option, value, tmp_path):
+    res = subprocess.run([sys.executable, "-m", "intentbot.cli", "bench", "defend", option, value, "--trials", "1",
+                          "--out", str(tmp_path / "out")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0 and option in res.stderr and "expected a comma-separated list" in res.stderr
+    assert not (tmp_path / "out").exists()  # refused before any trial ran
 
 
 def test_the_monitor_shows_the_decision():

@@ -17,11 +17,17 @@ seeds, so the same starts):
 A block = the ball touches the defender before it reaches its target (goal or teammate).
 ``median_start_s`` = median over trials of the time from the performer's start until the
 defender first moves (body speed above 0.05 m/s; null when it never moved). ``collisions``:
-trials in which the defender touched the performer or a teammate.
+trials in which the defender touched the performer or a teammate; ``collisions_by_body``: trials
+with a touch of each body; ``collisions_defender_moving``: trials with a touch during which the
+defender was moving toward the body it touched (the others are bodies that came to it: the
+performer does not know the defender is there).
+
+``--rows`` and ``--strategies`` run a subset (the same seeds, so the same starts).
 
 Writes into ``--out``: ``results.json`` (rows x strategies: blocks, rate, Wilson 95 % interval,
-median start, collisions), ``defend.md`` (the table) and ``<row>.png`` (the trajectories of the
-performer, the ball and each strategy's defender in the first trial).
+median start, collisions; ``touches``: every touch of every trial), ``defend.md`` (the table)
+and ``<row>.png`` (the trajectories of the performer, the ball and each strategy's defender in the
+first trial).
 """
 from __future__ import annotations
 
@@ -35,6 +41,8 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 STRATEGY_ORDER = ("intention", "reactive", "oracle", "still")
+#: Bodies a touch is counted for (the ball's touch is the block).
+TOUCH_BODIES = ("performer", "teammate1", "teammate2")
 
 
 def _job(job):
@@ -63,7 +71,12 @@ def summarise_row(name: str, truth: str, outcomes: list) -> dict:
         starts = [o.start_s for o in rs if o.start_s is not None]
         strategies[strat] = {"blocks": k, "rate": round(k / len(rs), 4), "ci95": [round(lo, 4), round(hi, 4)],
                              "median_start_s": round(statistics.median(starts), 3) if starts else None,
-                             "collisions": sum(o.collisions > 0 for o in rs)}
+                             "collisions": sum(o.collisions > 0 for o in rs),
+                             "collisions_by_body": {b: sum(any(t["body"] == b for t in o.touches) for o in rs)
+                                                    for b in TOUCH_BODIES},
+                             "collisions_defender_moving": sum(any(t["defender_moving_toward"] for t in o.touches)
+                                                               for o in rs),
+                             "touches": [{"seed": o.seed, **t} for o in rs for t in o.touches]}
     return {"name": name, "truth": truth, "trials": n, "strategies": strategies}
 
 
@@ -81,7 +94,7 @@ def table_markdown(doc: dict, meta: dict) -> str:
                 continue
             start = "-" if m["median_start_s"] is None else f"{m['median_start_s']:.2f} s"
             cells.append(f"{100 * m['rate']:.0f} % [{100 * m['ci95'][0]:.0f}, {100 * m['ci95'][1]:.0f}], "
-                         f"start {start}, coll. {m['collisions']}")
+                         f"start {start}, coll. {m['collisions']} ({m['collisions_defender_moving']} moving)")
         st = r["strategies"]
         two = ok80 = "-"
         if "intention" in st and "reactive" in st:
@@ -90,7 +103,8 @@ def table_markdown(doc: dict, meta: dict) -> str:
             ok80 = "yes" if st["intention"]["rate"] >= 0.8 * st["oracle"]["rate"] else "no"
         lines.append(f"| {r['name']} | {r['trials']} | " + " | ".join(cells) + f" | {two} | {ok80} |")
     lines += ["", "Cells: block rate [Wilson 95 %], median time from the performer's start until the defender "
-              "moves, trials with a collision (defender touching the performer or a teammate). A block: the ball "
+              "moves, trials with a collision (defender touching the performer or a teammate; in brackets those in which "
+              "the defender was moving toward the body it touched). A block: the ball "
               "touches the defender before it reaches the goal or the teammate. The whole stack runs in every trial "
               "(camera, perception, zenoh, inference, daemon, CAN, simulated ODrive nodes, PyBullet), in real time."]
     return "\n".join(lines) + "\n"
@@ -151,6 +165,9 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
     from intentbot.experiments.scenario import load_scenario
 
     rows = rows or ROWS
+    unknown = sorted(set(strategies) - set(STRATEGY_ORDER))
+    if unknown or not strategies:
+        raise ValueError(f"unknown strategies {unknown} (expected some of {', '.join(STRATEGY_ORDER)})")
     scenarios = {name: load_scenario(DEFEND_DIR / f"{stem}.toml") for name, stem in rows}  # validate first
     jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera)
             for i in range(trials) for name, stem in rows for strat in strategies]
@@ -185,16 +202,35 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
     return doc
 
 
+def _names(option: str, text: str, allowed: tuple) -> tuple:
+    """A comma-separated list of names, each one of ``allowed`` (in the order of ``allowed``)."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise SystemExit(f"intentbot bench defend: {option}: expected a comma-separated list of "
+                         f"{', '.join(allowed)}; got {text!r}")
+    return tuple(n for n in allowed if n in names)
+
+
 def cmd_defend(args) -> int:
+    from intentbot.experiments.defend import ROWS
+
     if args.trials < 1:
         raise SystemExit("intentbot bench defend: --trials must be >= 1")
+    if args.workers < 1:
+        raise SystemExit("intentbot bench defend: --workers must be >= 1")
+    names = _names("--rows", args.rows, tuple(n for n, _ in ROWS)) if args.rows else None
+    rows = tuple(r for r in ROWS if r[0] in names) if names else None
+    strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER
     doc = run_experiment(args.trials, args.seed, Path(args.out), camera=args.camera, workers=args.workers,
-                         progress=not args.no_progress)
+                         rows=rows, strategies=strategies, progress=not args.no_progress)
     print((Path(args.out) / "defend.md").read_text())
     return 0 if doc["rows"] else 1
 
 
 def register(subparsers) -> None:
+    from intentbot.experiments.defend import ROWS
+
     p = subparsers.add_parser("defend", help="a defender acting on the inferred intention against a reactive one",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=10, help="trials per row and strategy (default 10)")
@@ -202,6 +238,10 @@ def register(subparsers) -> None:
     p.add_argument("--camera", choices=("rendered", "geometric"), default="geometric",
                    help="the defender's camera: rendered pixels or the geometric fast path (default)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--rows", default=None, metavar="ROW,...",
+                   help="only these rows, comma-separated: " + ", ".join(n for n, _ in ROWS) + " (default all)")
+    p.add_argument("--strategies", default=None, metavar="STRATEGY,...",
+                   help="only these strategies, comma-separated: " + ", ".join(STRATEGY_ORDER) + " (default all)")
     p.add_argument("--out", default="out/defend", help="output folder (default out/defend)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_defend)

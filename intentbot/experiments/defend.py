@@ -22,7 +22,12 @@ Outcome: **blocked** when the ball touches the defender (centres closer than rob
 (centre within :data:`intentbot.experiments.scenario.PASS_REACH_M`); ``start_s`` the time from
 t = 0 until the defender's body speed first exceeds :data:`MOVING_M_S`; ``collisions`` the
 number of times the defender touched the performer or a teammate (centres closer than the radii
-+ :data:`TOUCH_MARGIN_M`).
++ :data:`TOUCH_MARGIN_M`); ``touches`` one record per such touch: the ``body`` touched, ``t_s``,
+the defender's ground speed toward it (``defender_toward_m_s``, field frame, from its positions
+over the last :data:`VELOCITY_WINDOW_S`), the body's speed toward the defender
+(``body_toward_m_s``; teammates stand still) and ``defender_moving_toward`` (the defender's
+speed toward the body above :data:`MOVING_M_S`: False means the body came to a defender that was
+standing or moving away, e.g. the performer, which does not know the defender is there).
 """
 from __future__ import annotations
 
@@ -33,6 +38,7 @@ import random
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,6 +56,8 @@ PERFORMER_HZ = 30.0
 TRAJ_HZ = 10.0
 #: Longest wait (wall s) for the defender to see the performer and the ball before the play.
 READY_TIMEOUT_S = 15.0
+#: Window (s, simulated) over which the probe measures the defender's and performer's velocities.
+VELOCITY_WINDOW_S = 0.1
 
 
 @dataclass
@@ -68,6 +76,7 @@ class TrialOutcome:
     ready: bool = True
     traj: dict = field(default_factory=dict)
     counters: dict = field(default_factory=dict)
+    touches: list = field(default_factory=list)
 
 
 class TrialProbe:
@@ -87,7 +96,9 @@ class TrialProbe:
         self.blocked = self.reached = False
         self.start_s: float | None = None
         self.collisions = 0
+        self.touches: list[dict] = []
         self._touching: set[str] = set()
+        self._history: deque = deque()  # (t, defender xy, performer xy), the last VELOCITY_WINDOW_S
         self._next_cmd = self._next_traj = 0.0
         self.traj = {"t": [], "performer": [], "ball": [], "defender": []}
 
@@ -116,6 +127,9 @@ class TrialProbe:
         tw = world.robot_twist(self.defender)
         if self.start_s is None and math.hypot(tw.vx, tw.vy) > MOVING_M_S:
             self.start_s = rel
+        self._history.append((t, (me.x, me.y), (perf.x, perf.y)))
+        while len(self._history) > 2 and t - self._history[1][0] >= VELOCITY_WINDOW_S:
+            self._history.popleft()
         others = {"performer": ((perf.x, perf.y), s.robot_radius)}
         for name, xy in (("teammate1", self.layout.teammate1), ("teammate2", self.layout.teammate2)):
             others[name] = (xy, s.teammate_radius)
@@ -123,6 +137,7 @@ class TrialProbe:
             touching = math.hypot(me.x - xy[0], me.y - xy[1]) < s.robot_radius + r + TOUCH_MARGIN_M
             if touching and name not in self._touching:
                 self.collisions += 1
+                self.touches.append(self._touch(name, (me.x, me.y), xy, rel))
             (self._touching.add if touching else self._touching.discard)(name)
         if math.hypot(bx - me.x, by - me.y) < s.robot_radius + s.ball_radius + TOUCH_MARGIN_M:
             self.blocked = True
@@ -134,6 +149,21 @@ class TrialProbe:
             return
         if rel >= self.duration_s:
             self.done.set()
+
+    def _touch(self, body: str, me: tuple, xy: tuple, rel: float) -> dict:
+        """The record of a touch of ``body`` (at ``xy``) by the defender (at ``me``), field frame."""
+        t_old, me_old, perf_old = self._history[0]
+        t_new, _, perf_new = self._history[-1]
+        dt = t_new - t_old
+        d = math.hypot(xy[0] - me[0], xy[1] - me[1])
+        nx, ny = ((xy[0] - me[0]) / d, (xy[1] - me[1]) / d) if d > 1e-9 else (0.0, 0.0)
+        toward = body_toward = 0.0
+        if dt > 1e-6:
+            toward = ((me[0] - me_old[0]) * nx + (me[1] - me_old[1]) * ny) / dt
+            if body == "performer":
+                body_toward = -((perf_new[0] - perf_old[0]) * nx + (perf_new[1] - perf_old[1]) * ny) / dt
+        return {"body": body, "t_s": round(rel, 3), "defender_toward_m_s": round(toward, 3),
+                "body_toward_m_s": round(body_toward, 3), "defender_moving_toward": toward > MOVING_M_S}
 
     def _arrived(self, world, bx: float, by: float) -> bool:
         from intentbot.experiments.scenario import PASS_REACH_M
@@ -202,4 +232,5 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
     finally:
         daemon.stop("trial over")
     return TrialOutcome(row, strategy, seed, probe.blocked and not probe.reached, probe.reached, probe.start_s,
-                        probe.collisions, round(world_t - (probe.t0 or world_t), 3), ready, probe.traj, counters)
+                        probe.collisions, round(world_t - (probe.t0 or world_t), 3), ready, probe.traj, counters,
+                        probe.touches)

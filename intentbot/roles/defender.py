@@ -25,9 +25,13 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
 
 The motion (:func:`drive_twist`, pure): translate toward the target (omni base: in any direction)
 at most ``max_speed`` m/s (proportional near the target), while yawing to face the performer
-(at most ``max_turn`` rad/s). It never drives into the performer or a teammate: a target inside
-a keep-out disc is moved to its rim, and within ``slide_margin`` of the rim the velocity component
-toward the centre is removed (it slides round), inside the disc it backs out.
+(at most ``max_turn`` rad/s). It never drives into the performer or a teammate (their positions
+as the defender itself knows them): a target inside a keep-out disc grown by :func:`clearance`
+is moved to that rim; it closes on a body no faster than :func:`approach_limit` (slowing down
+before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``,
+and inside the disc it backs out, never toward another body. A body so near that its floor
+contact is below the image is kept no farther than the image's bottom row allows
+(:meth:`ObjectMemory.cut_range`), not at the range it was last measured at.
 
 When the performer is lost (not seen for ``lost_after_s``) the role holds position and searches:
 it turns toward the performer's last position, then sweeps. The daemon's arbiter still stops the
@@ -69,7 +73,9 @@ class DefenderParams:
     keepout_performer: float = 0.55  # m
     keepout_teammate: float = 0.5  # m
     keepout_ball: float = 0.42  # m, except for the reactive strategy, which goes for the ball
-    slide_margin: float = 0.15  # m
+    slide_margin: float = 0.15  # m: within this of a keep-out rim it only slides round
+    brake_gain: float = 2.0  # (m/s) per m: closing speed on a body beyond the slide margin
+    near_speed: float = 0.4  # m/s: speed limit within the slide margin of a keep-out rim
     ball_moving: float = 0.25  # m/s: the reactive defender acts above this ball speed
     threat_memory_s: float = 3.0  # s: a shot or pass inferred is acted on this long through GoTo / unknown
     intercept_horizon_s: float = 3.0
@@ -79,7 +85,8 @@ class DefenderParams:
     sweep_period_s: float = 4.0
 
     def __post_init__(self):
-        if not (self.max_speed > 0 and self.max_turn > 0 and 0 < self.standoff_min <= self.standoff_max):
+        if not (self.max_speed > 0 and self.max_turn > 0 and 0 < self.standoff_min <= self.standoff_max
+                and self.brake_gain > 0 and 0 < self.near_speed and self.slide_margin >= 0):
             raise ValueError(f"bad defender parameters: {self}")
 
 
@@ -153,12 +160,21 @@ def obstacles(scene: Scene, params: DefenderParams, ball: bool = False) -> list[
     return obs
 
 
-def keep_out(target: XY, discs: list[tuple[XY, float]]) -> XY:
-    """``target`` moved radially onto the rim of every keep-out disc it lies inside."""
+def clearance(params: DefenderParams) -> float:
+    """How far outside a keep-out rim a target is put (m): the slide margin, within which
+    :func:`drive_twist` never closes on the body, plus the arrival tolerance, so the target can
+    be reached rather than circled."""
+    return params.slide_margin + params.arrive_tol
+
+
+def keep_out(target: XY, discs: list[tuple[XY, float]], margin: float = 0.0) -> XY:
+    """``target`` moved radially onto the rim of every disc (a keep-out disc grown by ``margin``,
+    m) it lies inside."""
     x, y = target
     for _ in range(3):  # overlapping discs: a few passes
         moved = False
-        for (cx, cy), r in discs:
+        for (cx, cy), r0 in discs:
+            r = r0 + margin
             d = math.hypot(x - cx, y - cy)
             if d < r:
                 ux, uy = ((x - cx) / d, (y - cy) / d) if d > 1e-9 else (1.0, 0.0)
@@ -217,7 +233,7 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         if speed < params.ball_moving:
             return Decision(None, heading, "reactive: ball at rest, watching")
         p = intercept_point(me, scene.ball, scene.ball_vel, params.max_speed, params.intercept_horizon_s)
-        return Decision(keep_out(p, obstacles(scene, params)), heading,
+        return Decision(keep_out(p, obstacles(scene, params), clearance(params)), heading,
                         f"reactive: intercept the ball moving at {speed:.2f} m/s")
     if strategy not in ("intention", "oracle"):
         raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
@@ -234,16 +250,46 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         return Decision(None, heading, f"hold: {intention} but {dest_name} is not known")
     s_max = params.standoff_max
     if what == "pass":  # stop short of the receiver's keep-out
-        s_max = min(s_max, math.hypot(dest[0] - scene.ball[0], dest[1] - scene.ball[1]) - params.keepout_teammate)
+        s_max = min(s_max, math.hypot(dest[0] - scene.ball[0], dest[1] - scene.ball[1])
+                    - params.keepout_teammate - clearance(params))
     p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05))
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
-    return Decision(keep_out(p, obstacles(scene, params, ball=True)), heading, reason)
+    return Decision(keep_out(p, obstacles(scene, params, ball=True), clearance(params)), heading, reason)
+
+
+def approach_limit(d: float, r: float, params: DefenderParams) -> float:
+    """The fastest the defender may close on a body whose keep-out disc (radius ``r``, m) has its
+    centre ``d`` m away (m/s, >= 0): none within ``slide_margin`` of the rim (it slides round),
+    beyond that ``brake_gain`` (m/s per m) times the distance left, so it slows down before the
+    rim rather than stopping at it from full speed."""
+    return max(0.0, params.brake_gain * (d - r - params.slide_margin))
+
+
+def _limit_approach(vx: float, vy: float, limits: list[tuple[float, float, float]]) -> tuple[float, float]:
+    """(vx, vy) (m/s) with its component along each unit vector (nx, ny) at most its limit (m/s,
+    >= 0): a few passes of removing each excess, then a scaling toward zero (the zero velocity
+    meets every limit, and scaling down keeps the limits met) for whatever the passes left."""
+    for _ in range(3):
+        for nx, ny, lim in limits:
+            over = vx * nx + vy * ny - lim
+            if over > 0:
+                vx, vy = vx - over * nx, vy - over * ny
+    k = 1.0
+    for nx, ny, lim in limits:
+        toward = vx * nx + vy * ny
+        if toward > lim + 1e-12:
+            k = min(k, lim / toward)
+    return vx * k, vy * k
 
 
 def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_ball: bool = True) -> Twist:
-    """The robot-frame twist (m/s, rad/s) that carries out ``decision``: toward the target at
-    most ``max_speed``, sliding along keep-out discs (the ball's too with ``avoid_ball``) and
-    backing out of them, yawing to face ``decision.heading`` at most ``max_turn``."""
+    """The robot-frame twist (m/s, rad/s) that carries out ``decision``, yawing to face
+    ``decision.heading`` at most ``max_turn``. Translation: toward the target at most
+    ``max_speed``; round every keep-out disc (the performer's and the known teammates', the ball's
+    too with ``avoid_ball``; positions as the defender knows them): it closes on a body no faster
+    than :func:`approach_limit`, within ``slide_margin`` of a rim it slides round (head-on: on
+    the left, a fixed side so it does not dither) at most ``near_speed``, and inside a disc it
+    backs out (never toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
@@ -252,24 +298,30 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
         if d > params.arrive_tol:
             v = min(params.max_speed, params.gain * d)
             vx, vy = ex / d * v, ey / d * v
+    limits, near = [], False
+    backx = backy = 0.0
     for (cx, cy), r in obstacles(scene, params, ball=avoid_ball):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
             continue
         nx, ny = ox / d, oy / d
+        near = near or d < r + params.slide_margin
         toward = vx * nx + vy * ny
         if d < r + params.slide_margin and toward > 0:
             speed = math.hypot(vx, vy)
             vx, vy = vx - toward * nx, vy - toward * ny  # slide round, never closer
-            if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left (a fixed side: no dithering)
+            if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left
                 vx, vy = -ny * speed, nx * speed
         if d < r:
             back = min(params.max_speed, params.gain * (r - d))
-            vx, vy = vx - back * nx, vy - back * ny
+            backx, backy = backx - back * nx, backy - back * ny
+        limits.append((nx, ny, approach_limit(d, r, params)))
+    vx, vy = _limit_approach(vx + backx, vy + backy, limits)
+    cap = params.near_speed if near else params.max_speed
     v = math.hypot(vx, vy)
-    if v > params.max_speed:
-        vx, vy = vx / v * params.max_speed, vy / v * params.max_speed
+    if v > cap:
+        vx, vy = vx / v * cap, vy / v * cap
     wz = 0.0
     if decision.heading is not None:
         err = _wrap(decision.heading - th)
@@ -326,7 +378,21 @@ class ObjectMemory:
         p = pixel_to_floor(track.u, track.bottom, self.mount, self.intr)
         if p is None:
             return None
-        r = OBJECT_RADII.get(track.name, 0.0)
+        return self._centre(track.name, p)
+
+    def cut_range(self, track) -> float | None:
+        """For a track cut by the image's bottom edge: the farthest its object's centre can be
+        (m, from the robot's centre), i.e. the floor point at the bottom row of its column (its
+        contact point lies nearer, below the image) moved out by its radius; None when that row
+        looks above the horizon."""
+        from robot.camera_model import pixel_to_floor
+
+        p = pixel_to_floor(track.u, self.intr.height - 1.0, self.mount, self.intr)
+        return None if p is None else math.hypot(*self._centre(track.name, p))
+
+    @staticmethod
+    def _centre(name: str, p: XY) -> XY:
+        r = OBJECT_RADII.get(name, 0.0)
         d = math.hypot(*p)
         return (p[0] + p[0] / d * r, p[1] + p[1] / d * r) if d > 1e-6 else p
 
@@ -345,14 +411,19 @@ class ObjectMemory:
         for name, t in best.items():
             p = self.floor_point(t)
             old = self.pos.get(name)
-            if p is None and old is not None:
+            if p is None:
                 # seen, but its floor contact is below the image (near) or unmeasurable: the new
-                # bearing at the last known range (it is still in view, not lost)
+                # bearing at the last known range (it is still in view, not lost), no farther than
+                # a contact below the image allows (an object coming nearer must not be kept far)
                 from inference.view import azimuth_of_column
 
-                rng = math.hypot(old[0] - x, old[1] - y)
-                az = azimuth_of_column(t.u, self.intr)
-                p = (rng * math.cos(az), rng * math.sin(az))
+                bound = self.cut_range(t) if t.bottom >= self.intr.height - 1.5 else None
+                rng = math.hypot(old[0] - x, old[1] - y) if old is not None else None
+                if bound is not None:
+                    rng = bound if rng is None else min(rng, bound)
+                if rng is not None:
+                    az = azimuth_of_column(t.u, self.intr)
+                    p = (rng * math.cos(az), rng * math.sin(az))
             if p is None:
                 continue
             q = (x + c * p[0] - s * p[1], y + s * p[0] + c * p[1])
