@@ -83,7 +83,7 @@ def test_a_still_performer_gives_no_evidence_even_with_everything_in_view(module
         (est,) = eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(), ball, goal)))
     assert est.intention is None and all(g == 0.0 for g in est.g.values())
     assert eng.robots[1].estimator.heading is None
-    assert sum(est.probabilities.values()) < 0.5  # "none of them" is the likeliest
+    assert 1.0 - sum(est.probabilities.values()) > max(est.probabilities.values())  # "none of them" is the likeliest
 
 
 @pytest.mark.timeout(20)
@@ -122,6 +122,25 @@ def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
     assert set(eng.robots) == {7} and est.g["GoToBall"] >= g["GoToBall"] > 0.0
 
 
+def test_arrival_states_come_from_the_learned_counts(modules):
+    from inference.intention import arrival_states
+
+    for name in modules.names:
+        arrived = arrival_states(modules, name)
+        counts = modules.value_counts(name)
+        n = counts.shape[0]
+        assert arrived, f"{name}: no state from which its task was achieved"
+        for s in arrived:
+            assert counts[s].sum() >= 20 and counts[s, n] / counts[s].sum() >= 0.05
+    # GoToBall has arrived only with the ball in its nearest bin (the last y bin before "unseen").
+    assert arrival_states(modules, "GoToBall") == frozenset({5})
+
+    class NoCounts:
+        pass
+
+    assert arrival_states(NoCounts(), "GoToBall") == frozenset()
+
+
 def test_probabilities_follow_the_selection_and_sum_to_at_most_one():
     from inference.selector import Selection, intention_probabilities
 
@@ -130,7 +149,9 @@ def test_probabilities_follow_the_selection_and_sum_to_at_most_one():
     p = intention_probabilities(g, nv, Selection(("ShootBlue", "GoToBall"), "ShootBlue"))
     assert p["ShootBlue"] > p["GoToBall"] > p["GoToBlue"] and sum(p.values()) <= 1.0
     none = intention_probabilities({k: 0.0 for k in g}, nv, Selection((), None))
-    assert 1.0 - sum(none.values()) > 0.5
+    # All g at 0: "none of them" is the likeliest single outcome (not a certainty: calibrated on
+    # demonstrations where most "unknown" answers missed an intention).
+    assert 1.0 - sum(none.values()) > max(none.values())
 
 
 def _require_value_function(modules, truth):
