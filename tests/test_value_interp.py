@@ -101,7 +101,9 @@ def _trk(tid, name, u, bottom, w, h, vis=Visibility.FULL):
 
 @pytest.mark.timeout(10)
 def test_in_view_hysteresis_keeps_an_object_until_past_the_margin():
-    est = PerformerViewEstimator(view_margin_rad=0.3)
+    # The goal as its centre point: the hysteresis rule itself (a mouth's extent, which keeps a
+    # part of it in view further round, is tested in tests/test_estimation.py).
+    est = PerformerViewEstimator(view_margin_rad=0.3, goal_extent=False)
     half = est.hfov / 2
     perf = _trk(1, "performer", 160.0, 150.0, 40.0, 20.0)
     goal = _trk(3, "blue_goal", 60.0, 110.0, 60.0, 20.0)
