@@ -247,6 +247,8 @@ class IntentionEngine:
         self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
         if not (math.isfinite(stall_s) and stall_s >= 0.0):
             raise ValueError(f"stall_s must be finite and >= 0, got {stall_s!r}")
+        if not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):
+            raise ValueError(f"stall_beta must be within [0, 1], got {stall_beta!r}")
         # The stall: evidence periods of unchanged V after which g starts to fall (interp mode).
         self.stall_after = (max(1, int(round(stall_s / evidence_period_s))) if (stall_s > 0.0 and value_mode == "interp"
                                                                               and evidence_period_s > 0.0) else 0)

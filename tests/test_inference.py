@@ -141,6 +141,14 @@ def test_arrival_states_come_from_the_learned_counts(modules):
     assert arrival_states(NoCounts(), "GoToBall") == frozenset()
 
 
+def test_bad_stall_parameters_are_refused_when_the_engine_is_built(modules):
+    # Refused up front: the reliabilities are made when a performer is first seen, inside
+    # step(), which must never raise.
+    for kw in ({"stall_s": -1.0}, {"stall_s": float("nan")}, {"stall_beta": 1.5}, {"stall_beta": float("inf")}):
+        with pytest.raises(ValueError):
+            IntentionEngine(modules, **kw)
+
+
 def test_probabilities_follow_the_selection_and_sum_to_at_most_one():
     from inference.selector import Selection, intention_probabilities
 
