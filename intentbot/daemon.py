@@ -211,7 +211,8 @@ def inference_parameters(cfg) -> dict:
     from inference.artifact import load_artifact
 
     return {"modules": load_artifact(cfg.inference.artifact or None), "beta": cfg.inference.beta,
-            "mount": cfg.mount(), "intr": cfg.intrinsics(), "memory_s": cfg.inference.memory_s}
+            "mount": cfg.mount(), "intr": cfg.intrinsics(), "memory_s": cfg.inference.memory_s,
+            "stall_s": cfg.inference.stall_s}
 
 
 def make_engine(cfg):

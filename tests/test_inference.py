@@ -237,3 +237,19 @@ def test_node_over_zenoh_publishes_intentions_and_counts_garbage(modules):
         assert {e.module for e in last.observed[0].modules} == set(modules.names)
         assert drops.get("not_json", 0) == 1
         assert drops.get("value:bad_track", 0) == 1
+
+
+def test_the_stall_is_configured_from_the_robot_config(tmp_path):
+    """``inference.stall_s`` reaches the engine every program builds (daemon, ``infer``,
+    ``replay``) through one function; 0 turns the stall off."""
+    from intentbot.daemon import make_engine
+    from robot.config import load_config
+
+    path = tmp_path / "robot.toml"
+    path.write_text("[inference]\nstall_s = 0.0\n")
+    assert make_engine(load_config(path)).stall_after == 0
+    path.write_text("[inference]\nstall_s = 1.5\n")
+    assert make_engine(load_config(path)).stall_after == 5  # 1.5 s of 0.3 s evidence periods
+    path.write_text("[inference]\nstall_s = -1.0\n")
+    with pytest.raises(Exception, match="stall_s"):
+        load_config(path)
