@@ -188,6 +188,8 @@ def point_direction(dx: float, dy: float) -> float:
     return math.atan2(dy, dx)
 
 
+#: How the performer's heading is taken (see :class:`PerformerViewEstimator`).
+HEADING_MODES = ("module", "travel")
 #: Default of PerformerViewEstimator.offset_tau_s (s).
 OFFSET_TAU_S = 0.3
 
@@ -210,7 +212,13 @@ class PerformerViewEstimator:
     def __init__(self, mount: CameraMount | None = None, intr: Intrinsics | None = None,
                  field: FieldSpec | None = None, heading_tau_s: float = 0.3, min_speed: float = 0.06,
                  deadband_px: float = 6.0, deadband_rad: float = 0.06, view_margin_rad: float = 0.3,
-                 motion_tau_s: float = 0.8, offset_tau_s: float = OFFSET_TAU_S, goal_extent: bool = True):
+                 motion_tau_s: float = 0.8, offset_tau_s: float = OFFSET_TAU_S, goal_extent: bool = True,
+                 heading_mode: str = "travel"):
+        if heading_mode not in HEADING_MODES:
+            raise ValueError(f"heading_mode must be one of {HEADING_MODES}, got {heading_mode!r}")
+        #: "travel": one view, the performer facing the way it travels; "module": every module
+        #: read with the heading that shows it its own objects (:meth:`view_for`).
+        self.heading_mode = heading_mode
         #: Hysteresis on "in the performer's view" (rad): an object that was in view leaves it
         #: only beyond half the field of view plus this margin (and is then held at the border).
         #: The estimated azimuth is rough (the heading is an estimate, a far object's rough range
@@ -259,6 +267,10 @@ class PerformerViewEstimator:
         self._held = {}
         self._off: dict[str, tuple[float, float]] = {}
         self._dt: float | None = None
+        self._points: dict[str, tuple[float, float]] = {}
+        self._p: tuple[float, float] = (0.0, 0.0)
+        self._stamp_view = 0.0
+        self._module_views: dict[tuple[str, ...], SelfView] = {}
         self.last_observed = frozenset()
 
     @property
@@ -306,14 +318,6 @@ class PerformerViewEstimator:
         heading = self.heading
         half = self.hfov / 2.0
         objects: dict[str, ObjectView] = {}
-        if heading is None:
-            self.last_observed = frozenset()
-            self.last_view = SelfView({}, frame.stamp, self.intr.height, self.hfov)
-            return self.last_view
-        self.last_observed = frozenset(points)
-        for name in list(self._held):
-            if name not in points:
-                del self._held[name]
         dt = self._dt
         for name in list(self._off):
             if name not in points:
@@ -325,6 +329,22 @@ class PerformerViewEstimator:
                 a = min(1.0, dt / self.offset_tau_s)
                 dx, dy = prev[0] + a * (dx - prev[0]), prev[1] + a * (dy - prev[1])
             self._off[name] = (dx, dy)
+        self._points, self._p, self._stamp_view = points, p, frame.stamp
+        self._module_views = {}
+        if self.heading_mode == "module":
+            self.last_observed = frozenset(points)
+        if heading is None:
+            if self.heading_mode != "module":
+                self.last_observed = frozenset()
+            self.last_view = SelfView({}, frame.stamp, self.intr.height, self.hfov)
+            return self.last_view
+        if self.heading_mode != "module":
+            self.last_observed = frozenset(points)
+        for name in list(self._held):
+            if name not in points:
+                del self._held[name]
+        for name in points:
+            dx, dy = self._off[name]
             limit = half + (self.view_margin_rad if name in self._in_view else 0.0)
             if name in (YELLOW_GOAL, BLUE_GOAL) and self.goal_extent:
                 dist, az = self._goal_in_view(name, dx, dy, points, p, heading, limit)
@@ -354,6 +374,47 @@ class PerformerViewEstimator:
             objects.setdefault(name, ObjectView(side=side))
         self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
         return self.last_view
+
+    def view_for(self, objects: tuple[str, ...]) -> SelfView:
+        """The performer's view as a module looking at ``objects`` would have it (heading mode
+        "module"): the heading that puts the module's objects in view, from the offsets of the
+        last :meth:`estimate`. One object: facing it. Two: facing between them when both fit in
+        the field of view, else facing the first (the modules' servoed actions keep their first
+        object centred) with the second out of view on its side. The heading comes from the
+        module, never from what the performer does: every module is read under its own
+        hypothesis (see ``docs/method.md``). Objects the observer neither sees nor remembers are
+        out of view."""
+        cached = self._module_views.get(objects)
+        if cached is not None:
+            return cached
+        half = self.hfov / 2.0
+        known = [n for n in objects if n in self._off]
+        out: dict[str, ObjectView] = {}
+        if known:
+            dirs = [point_direction(*self._off[n]) for n in known]
+            heading = dirs[0]
+            if len(dirs) > 1:
+                gap = wrap(dirs[1] - dirs[0])
+                if abs(gap) <= 2.0 * half:
+                    heading = wrap(dirs[0] + gap / 2.0)
+            for name in known:
+                dx, dy = self._off[name]
+                if name in (YELLOW_GOAL, BLUE_GOAL) and self.goal_extent:
+                    dist, az = self._goal_in_view(name, dx, dy, self._points, self._p, heading, half + 1e-6)
+                else:
+                    dist = math.hypot(dx, dy) - self.object_radius.get(name, 0.0)
+                    az = wrap(point_direction(dx, dy) - heading)
+                if abs(az) > half + 1e-6:
+                    out[name] = ObjectView(side=1 if az > 0 else -1)
+                    continue
+                y = floor_row(max(dist, 1e-3), self.mount, self.intr)
+                vis = Visibility.FULL
+                if not math.isfinite(y) or y > self.intr.height - 1:
+                    y, vis = float(self.intr.height - 1), Visibility.PARTIAL
+                out[name] = ObjectView(y=float(y), azimuth=max(-half, min(half, az)), visibility=vis, side=0)
+        view = SelfView(out, self._stamp_view, self.intr.height, self.hfov)
+        self._module_views[objects] = view
+        return view
 
     def _goal_in_view(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float],
                       heading: float, limit: float) -> tuple[float, float]:

@@ -8,8 +8,12 @@ performer-coloured track id each):
    :meth:`IntentionEngine.step`), ages and grows uncertain; what it remembers well enough counts
    as observed;
 1. :class:`inference.estimation.PerformerViewEstimator`: the performer's estimated
-   :class:`~inference.view.SelfView` (Figs. 14, 15; its heading from its travel, unknown until it
-   moves: no evidence before; every assumption in ``docs/method.md``);
+   :class:`~inference.view.SelfView` (Figs. 14, 15; every assumption in ``docs/method.md``). A
+   round performer's heading cannot be seen, so by default (``heading_mode="module"``) each
+   module is read under its OWN hypothesis: the heading that shows the module its objects
+   (:meth:`~inference.estimation.PerformerViewEstimator.view_for`), whatever the performer's
+   travel; ``"travel"``: one view for all, the performer facing the way it travels (unknown
+   until it moves: no evidence before);
 2. every module's value state of that view (:func:`inference.modules.value_state`, the same
    function the modules learned with), debounced: a new value state is accepted only after it
    was seen in ``debounce_frames`` consecutive frames. That is the hysteresis at bin edges: an
@@ -19,8 +23,11 @@ performer-coloured track id each):
    state moves, not only at bin crossings), falling back to the accepted value state's V; and
    its reliability g (:mod:`inference.reliability`), updated once per ``evidence_period_s``
    (0.3 s, 1.5 of the modules' 0.2 s decision periods) on the mean V of the period against the
-   previous period's, with a dead-band of ``dv_band`` (0.5 %) of the module's V range: a smaller
-   change is section 2.4's "unchanged". The longer period averages more frames of estimation
+   previous period's, with a dead-band of ``dv_band`` (2 %) of the module's V range: a smaller
+   change is section 2.4's "unchanged" (with every module read under its own heading, below,
+   a wanderer's drift moves V by a percent or so a period; on the tuning families, geometric
+   seeds 1-2, 20 a family: 0.5 % names 181 of 320 right and 28 of the 40 "none" unknown, 1.5 %
+   189 and 32, 2 % 185 and 35, 2.5 % 186 and 34). The longer period averages more frames of estimation
    jitter, so a finer dead-band still rejects it and a slow true rise counts sooner (measured,
    geometric Table 2, seeds 12-31: 0.2 s / 1 % gave 65/90/100/100 %, median first correct
    3.07/1.87/2.27/0.47 s; 0.3 s / 0.5 % 80/100/100/100 %, 2.62/0.92/1.45/0.67 s; a 0.1 s
@@ -61,7 +68,7 @@ import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-from inference.estimation import _EDGE_PX, SEEN_OBJECTS, PerformerViewEstimator, _best, observer_point
+from inference.estimation import _EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best, observer_point
 from inference.memory import ZERO, ObjectMemory, displacement
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
@@ -156,7 +163,8 @@ class _Robot:
     """Everything the engine keeps for one observed performer."""
 
     def __init__(self, engine: "IntentionEngine"):
-        self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field)
+        self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field,
+                                                heading_mode=engine.heading_mode)
         self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis,
                                               stall_after=engine.stall_after, stall_beta=engine.stall_beta)
         self.v_now: dict[str, float | None] = {n: None for n in engine.names}
@@ -212,9 +220,10 @@ class IntentionEngine:
                  intr: Intrinsics | None = None, field: FieldSpec | None = None, level: float = 0.1,
                  debounce_frames: int = 3, rise_window: int = 3, forget_after_s: float | None = None,
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
-                 dv_band: float = 0.005, g_band: float = 0.5, hysteresis: bool = True,
+                 dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
-                 name_level: float | None = None, stall_s: float = 1.0, stall_beta: float = 0.1):
+                 name_level: float | None = None, stall_s: float = 1.0, stall_beta: float = 0.1,
+                 heading_mode: str = "module"):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -225,6 +234,9 @@ class IntentionEngine:
         if not (math.isfinite(dv_band) and dv_band >= 0.0):
             raise ValueError(f"dv_band must be finite and >= 0, got {dv_band!r}")
 
+        if heading_mode not in HEADING_MODES:
+            raise ValueError(f"heading_mode must be one of {HEADING_MODES}, got {heading_mode!r}")
+        self.heading_mode = heading_mode
         self._value_state = value_state
         self.modules = modules
         self.names = tuple(modules.names)
@@ -245,6 +257,7 @@ class IntentionEngine:
             known = [x for x in t if x is not None]
             self.ranges[n] = (max(known) - min(known)) if len(known) > 1 and max(known) > min(known) else 1.0
         self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
+        self.object_order = {n: tuple(self.specs[n].objects) for n in self.names}
         if not (math.isfinite(stall_s) and stall_s >= 0.0):
             raise ValueError(f"stall_s must be finite and >= 0, got {stall_s!r}")
         if not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):
@@ -419,9 +432,12 @@ class IntentionEngine:
             pp = (e.x, e.y) if e is not None else None
             view = robot.estimator.estimate(frame, perf, points, pp)
             observed = robot.estimator.last_observed
+            per_module = self.heading_mode == "module"
             for name in self.names:
                 if not self.objects[name] <= observed:
                     continue  # the observer does not see what this module looks at: no evidence
+                if per_module:
+                    view = robot.estimator.view_for(self.object_order[name])
                 self._accept_state(robot, name, self._value_state(self.specs[name], view))
                 v = self.interpolators[name].value(view) if interp else None
                 if v is None and robot.state[name] is not None:

@@ -265,3 +265,57 @@ def test_a_goal_beside_a_performer_in_front_of_its_post_is_in_view_as_a_mouth_no
     # Its row is that of the nearest point of the mouth in view (the post, 0.54 m away at the end;
     # the offsets' low-pass lags a little), nearer than the centre (0.9 m).
     assert seg.y > floor_row(0.75, MOUNT, INTR)
+
+
+def _wrap(a):
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@pytest.mark.timeout(20)
+def test_module_heading_reads_a_performer_orbiting_sideways_behind_its_ball():
+    """An omni performer strafes sideways round the ball (travel at right angles to the ball):
+    by its travel, ball and goal are out of its view; read under the shot's own hypothesis (the
+    heading that shows the module its objects) both are in view and theta is small, since the
+    performer stands on the line ball -> goal."""
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    ball = (-1.0, 0.0)
+    est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="module")
+    r = 0.5
+    for i in range(40):
+        t = i / 30.0
+        a = -0.4 + 0.3 * t  # swings round the ball through the point behind it (angle 0: +x of it)
+        pose = Pose2D(ball[0] + r * math.cos(a), ball[1] + r * math.sin(a), math.pi)
+        fr = _frame(t, obs, pose, ball)
+        _est(est, fr, obs, pose, ball)
+    # Travelling tangentially: the ball is about 90 degrees off the travel heading.
+    assert est.heading is not None
+    assert not est.last_view.get("ball").in_view
+    shot = est.view_for(("ball", "blue_goal"))
+    b, g = shot.get("ball"), shot.get("blue_goal")
+    assert b.in_view and g.in_view
+    assert abs(_wrap(g.azimuth - b.azimuth)) < 0.35
+    assert b.y > floor_row(0.6, MOUNT, INTR)  # the ball half a metre away, near the image bottom
+    assert est.view_for(("ball",)).get("ball").in_view
+    assert est.view_for(("ball",)).get("ball").azimuth == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.timeout(20)
+def test_module_heading_faces_the_first_object_when_both_do_not_fit():
+    """Ball and goal on opposite sides of the performer: the module's view faces its first
+    object (the servoed actions keep it centred) and has the second out of view on its side;
+    an object the observer does not know is out of view, side unknown. The observed set does
+    not wait for the performer to move: the heading does not come from its motion."""
+    obs = Pose2D(0.0, 1.9, -math.pi / 2)
+    ball = (0.5, 0.3)  # +x of the performer, the blue goal at -x
+    est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="module")
+    pose = Pose2D(0.0, 0.0, 0.0)
+    fr = _frame(0.0, obs, pose, ball)
+    _est(est, fr, obs, pose, ball)
+    assert est.heading is None and est.last_observed == {"ball", "blue_goal"}
+    shot = est.view_for(("ball", "blue_goal"))
+    assert shot.get("ball").in_view and not shot.get("blue_goal").in_view
+    assert shot.get("blue_goal").side in (1, -1)
+    assert not est.view_for(("ball", "teammate1")).get("teammate1").in_view
+    assert est.view_for(("ball", "teammate1")).get("teammate1").side == 0
+    with pytest.raises(ValueError, match="heading_mode"):
+        PerformerViewEstimator(MOUNT, INTR, F, heading_mode="ball")

@@ -253,3 +253,22 @@ def test_the_stall_is_configured_from_the_robot_config(tmp_path):
     path.write_text("[inference]\nstall_s = -1.0\n")
     with pytest.raises(Exception, match="stall_s"):
         load_config(path)
+
+
+def test_the_heading_mode_is_configured_from_the_robot_config(tmp_path):
+    """``inference.heading`` reaches the engine every program builds; an unknown mode is refused
+    by the config and by the engine, naming the field."""
+    from inference.intention import IntentionEngine
+    from intentbot.daemon import make_engine
+    from robot.config import load_config
+
+    path = tmp_path / "robot.toml"
+    assert make_engine(load_config(path if path.exists() else None)).heading_mode == "module"
+    path.write_text('[inference]\nheading = "travel"\n')
+    eng = make_engine(load_config(path))
+    assert eng.heading_mode == "travel"
+    path.write_text('[inference]\nheading = "ball"\n')
+    with pytest.raises(Exception, match="heading"):
+        load_config(path)
+    with pytest.raises(ValueError, match="heading_mode"):
+        IntentionEngine(eng.modules, heading_mode="ball")

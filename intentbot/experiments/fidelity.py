@@ -229,11 +229,14 @@ class TrueViewProbe(FidelityProbe):
     never shoots, 1, 13, 14, 17, are lost with the true view too on 1, 13 and 14).
 
     ``engine_factory()`` builds the oracle's :class:`inference.intention.IntentionEngine` (the
-    same modules and parameters as the real one). Read-only on the trial."""
+    same modules and parameters as the real one). The true view carries the performer's true
+    heading, so the oracle reads one view for every module (its heading mode is set to
+    "travel": no module's own heading). Read-only on the trial."""
 
     def __init__(self, specs, mount, intr, engine_factory):
         super().__init__(specs, mount, intr)
         self.oracle_engine = engine_factory()
+        self.oracle_engine.heading_mode = "travel"
         self.true_answers: list = []
 
     def __call__(self, state, tracks, engine, baseline) -> None:

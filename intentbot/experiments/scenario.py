@@ -784,7 +784,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     perception = Perception(cfg.perception.colors, intr, noise_px=scenario.detection_px * noise_scale,
                             drop_rate=drops, rng=np_rng)
     engine = IntentionEngine(modules, beta=cfg.inference.beta, mount=mount, intr=intr,
-                             memory_s=cfg.inference.memory_s, stall_s=cfg.inference.stall_s)
+                             memory_s=cfg.inference.memory_s, stall_s=cfg.inference.stall_s,
+                             heading_mode=cfg.inference.heading)
     baseline = TransitionBaseline(modules, mount=mount, intr=intr)
     observe = make_observer_controller(intr, mount)
 
