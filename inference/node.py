@@ -57,6 +57,9 @@ class IntentionNode:
         if not self.engines:
             raise ValueError(f"methods must include 'value' or 'transition', got {methods!r}")
         self.published = 0
+        #: Called after each step of the proposed engine, on the node's thread (see :meth:`step`).
+        self.on_step = None
+        self.on_step_errors = 0
         self.last: dict[str, wire.IntentionMessage] = {}
         self._queue: queue.Queue = queue.Queue(queue_size)
         self._queue_drops = 0
@@ -81,9 +84,19 @@ class IntentionNode:
             self.step(msg.frame)
 
     def step(self, frame) -> None:
-        """Infer on one TrackFrame and publish one message per method."""
+        """Infer on one TrackFrame and publish one message per method. After the proposed
+        engine's step, :attr:`on_step` (if set) is called with ``(engine, estimates, frame)`` on
+        this node's thread (the engine is never touched by another thread); what it raises is
+        logged and counted (``on_step_errors``), never raised."""
         for method, eng in self.engines.items():
             ests = eng.step(frame, getattr(frame, "ego", None)) if method == "value" else eng.step(frame)
+            if method == "value" and self.on_step is not None:
+                try:
+                    self.on_step(eng, ests, frame)
+                except Exception:
+                    self.on_step_errors += 1
+                    if self.on_step_errors == 1:
+                        log.exception("the intention node's on_step hook raised (counted in on_step_errors)")
             seq = getattr(frame, "seq", 0) if isinstance(getattr(frame, "seq", 0), int) else 0
             stamp = getattr(frame, "stamp", 0.0)
             msg = intention_message(ests, max(seq, 0), float(stamp) if isinstance(stamp, (int, float)) else 0.0,

@@ -72,6 +72,14 @@ class WatchController:
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
         self._sweep_sign = 1.0
         self._last: EgoMotion = EgoMotion()
+        #: The last :class:`WatchDecision` (None before the first).
+        self.last: WatchDecision | None = None
+
+    def reset(self) -> None:
+        """Start afresh where the observer stands now: the leash's origin here, no search under way.
+        (Called from another thread than :meth:`step`: one tuple assignment each.)"""
+        self._home = (0.0, 0.0)
+        self._unseen_s = 0.0
 
     def moved(self, twist, dt: float) -> None:
         """The observer held ``twist`` for ``dt`` s (its own odometry): keeps the leash's origin
@@ -81,11 +89,13 @@ class WatchController:
         self._home = move_point(self._home, displacement(twist, dt))
         self._dt = dt if (math.isfinite(dt) and dt > 0.0) else 0.0
 
-    def step(self, engine, estimates, dt: float, candidates: int = 2) -> EgoMotion:
+    def step(self, engine, estimates, dt: float, candidates: int = 2, ego=None) -> EgoMotion:
         """One control period with an :class:`inference.intention.IntentionEngine`: account for
-        the last command held ``dt`` s, frame the performer of the first (oldest-track)
-        estimate and the objects of its ``candidates`` leading modules; the twist to hold next."""
-        self.moved(self._last, dt)
+        the observer's motion over the last ``dt`` s (``ego``: its measured body twist, vx vy m/s,
+        wz rad/s; None: the last command was held), frame the performer of the first
+        (oldest-track) estimate and the objects of its ``candidates`` leading modules; the twist
+        to hold next (:attr:`last` has the whole decision)."""
+        self.moved(self._last if ego is None else ego, dt)
         focus: list[str] = []
         ahead: tuple[float, ...] = ()
         if estimates:
@@ -149,7 +159,8 @@ class WatchController:
         wz = _clamp(wz, self.max_turn)
         vx, vy = self._keep_clear(memory)
         self._last = EgoMotion(vx, vy, wz)
-        return WatchDecision(self._last, mode, target)
+        self.last = WatchDecision(self._last, mode, target)
+        return self.last
 
     def _fit(self, perf_b: float, others: list[float]) -> list[float]:
         """The performer's bearing and the others that fit in one window with it (farthest from

@@ -14,6 +14,11 @@ Threads (each stage measures its own CPU time with ``time.thread_time`` for the 
   consumes its ``inference/intention`` messages. Either way one implementation: the node's
   engine and message code, built from the config by :func:`inference_parameters`, which
   ``intentbot replay`` uses too.
+  With the inference in process and no role, the node's thread also runs the observer's
+  watching controller (:class:`inference.watching.WatchController`) on the engine after each
+  step: keep the performer and its leading candidates' objects in view, turn toward where a
+  lost performer was, sweep, keep clear of bodies; its command goes to the arbiter, which uses
+  it only while it and the intentions are fresh.
 * **control** (50 Hz): the :class:`intentbot.safety.BaseArbiter` decides teleop > watch > stop; the
   twist goes through the kinematics (saturated) to the wheel motors while the life cycle is
   active, refreshed every tick (the driver zeroes a setpoint older than
@@ -287,6 +292,7 @@ class Daemon:
         self._pubs: dict[str, Any] = {}
         self.perception = None  # the PerceptionPublisher
         self.node = None  # the in-process IntentionNode (inference "internal")
+        self.watcher = None  # its WatchController (internal inference, no role)
         self.performer = None  # the simulation's PerformerDriver
         self.role = None  # the DefenderRole when robot.role is "defender"
         self.odometry = None
@@ -389,6 +395,8 @@ class Daemon:
         if self.opt.inference == "internal":
             self.node = make_node(self.session, self.cfg, self.opt.inference_methods)
             self._time_node(self.node)
+            if self.role is None:
+                self._install_watcher(self.node)
             self.health.set("inference", Health.OK, "in-process node")
         else:
             self.health.set("inference", Health.DEGRADED, "waiting for an external node's intentions")
@@ -497,6 +505,8 @@ class Daemon:
         self.motor_settings.require()  # unsafe ODrive settings (read at configure): refuse to arm
         # a stale command must never make the robot jump: forget every command, zero, then arm
         self.arbiter.reset()
+        if self.watcher is not None:
+            self.watcher.reset()  # the leash's origin: where the robot stands when activated
         self._rearm_failures = 0
         self.motors.clear_errors()  # an operator's activation is what clears latched errors
         self.motors.arm()
@@ -534,6 +544,29 @@ class Daemon:
             performers = [o for o in rec.message.observed if o.name == PERFORMER]
             if performers:  # the longest-lived track of the performer (perception may split it)
                 self.role.on_intention(min(performers, key=lambda o: o.track_id).intention)
+
+    def _install_watcher(self, node) -> None:
+        """The observer's watching controller on the in-process node's engine (see the module
+        docstring); its twist reaches the base only through the arbiter."""
+        import math
+
+        from inference.watching import WatchController
+        from robot.kinematics import Twist
+
+        intr = self.cfg.intrinsics()
+        self.watcher = WatchController(2.0 * math.atan2(intr.width / 2.0, intr.fx),
+                                       max_turn=min(1.2, self.limits.watch_max_angular),
+                                       max_speed=self.limits.watch_max_linear)
+        self._watch_stamp = None
+
+        def on_step(engine, estimates, frame):
+            stamp = float(frame.stamp)
+            prev, self._watch_stamp = self._watch_stamp, stamp
+            dt = 0.0 if prev is None else min(max(stamp - prev, 0.0), 0.5)
+            twist = self.watcher.step(engine, estimates, dt, ego=getattr(frame, "ego", None))
+            self.arbiter.on_watch_command(Twist(twist.vx, twist.vy, twist.wz), self.watcher.last.mode)
+
+        node.on_step = on_step
 
     def _time_node(self, node) -> None:
         """Count the in-process node's CPU time in the ``inference`` stage (its own thread)."""

@@ -11,9 +11,13 @@ robot instead of leaving it driving.
 
 1. **stop** when e-stopped (latched until :meth:`BaseArbiter.reset`, i.e. a new activation);
 2. **teleop** while a validated command is fresh;
-3. **watch**: the observer's own behaviour, turning toward the performer, while both the
-   performer's track and the inference messages are fresh (younger than ``stale_after_s``,
-   default 0.5 s);
+3. **watch**: the observer's own behaviour while the inference messages are fresh (younger than
+   ``stale_after_s``, default 0.5 s): the watching controller's command
+   (:meth:`BaseArbiter.on_watch_command`, :mod:`inference.watching`: keep the performer and
+   what its leading candidates look at in view, turn toward where a lost performer was, sweep)
+   while that command is fresh too, clamped to ``watch_max_linear`` / ``watch_max_angular``;
+   without one (an external inference process, or none yet), turning toward the performer while
+   its track is fresh;
 4. **stop** otherwise.
 
 Before any of that, :func:`decode_command` checks every command's envelope against a
@@ -69,12 +73,14 @@ class Limits:
     watch_gain: float = 2.0  # rad/s of turn per rad of bearing
     watch_max_angular: float = 1.5  # rad/s
     watch_deadband: float = 0.03  # rad: no hunting around the centre
+    watch_max_linear: float = 0.25  # m/s: the watching controller's keep-clear translation
 
     @staticmethod
     def from_config(cfg) -> "Limits":
         """From a :class:`robot.config.Config` (its ``base`` section)."""
         return Limits(max_linear=cfg.base.max_linear_speed, max_angular=cfg.base.max_angular_speed,
-                      watch_max_angular=min(1.5, cfg.base.max_angular_speed))
+                      watch_max_angular=min(1.5, cfg.base.max_angular_speed),
+                      watch_max_linear=min(0.25, cfg.base.max_linear_speed))
 
 
 @dataclass(frozen=True)
@@ -320,6 +326,9 @@ class BaseArbiter:
             self._bearing: float | None = None
             self._bearing_at = -math.inf
             self._inference_at = -math.inf
+            self._watch: Twist | None = None
+            self._watch_reason = ""
+            self._watch_at = -math.inf
             self._estopped = False
             self._last_mode: Mode | None = None
 
@@ -355,6 +364,25 @@ class BaseArbiter:
                 self._bearing, self._bearing_at = float(bearing), now
             self._count("tracks")
 
+    def on_watch_command(self, twist: Twist, mode: str = "watch") -> bool:
+        """The watching controller's command for now (robot frame, m/s and rad/s; ``mode``: its
+        rule, e.g. "watch", "reacquire", "sweep"). Clamped to the watch limits; a non-finite one
+        is counted (``rejected_watch``) and dropped. Returns whether it was taken."""
+        vals = (getattr(twist, "vx", None), getattr(twist, "vy", None), getattr(twist, "wz", None))
+        ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)
+        with self._lock:
+            if not ok:
+                self._count("rejected_watch")
+                return False
+            vx, vy, wz = (float(v) for v in vals)
+            lin, lim = math.hypot(vx, vy), min(self.limits.watch_max_linear, self.limits.max_linear)
+            if lin > lim:
+                vx, vy = vx * lim / lin, vy * lim / lin
+            wz = max(-self.limits.watch_max_angular, min(self.limits.watch_max_angular, wz))
+            self._watch, self._watch_reason, self._watch_at = Twist(vx, vy, wz), str(mode), self._clock()
+            self._count("watch_commands")
+            return True
+
     def on_intention(self) -> None:
         """An intention message arrived (the inference is alive)."""
         with self._lock:
@@ -383,7 +411,10 @@ class BaseArbiter:
                 stale = self.limits.stale_after_s
                 track_fresh = self._bearing is not None and now - self._bearing_at <= stale
                 inference_fresh = now - self._inference_at <= stale
-                if track_fresh and inference_fresh:
+                watch_fresh = self._watch is not None and now - self._watch_at <= stale
+                if watch_fresh and inference_fresh:
+                    d = Decision(Mode.WATCH, self._watch, f"watching: {self._watch_reason}")
+                elif track_fresh and inference_fresh:
                     d = Decision(Mode.WATCH, watch_twist(self._bearing, self.limits), "watching the performer")
                 elif not inference_fresh:
                     d = Decision(Mode.STOP, STOP, "inference stale" if self._inference_at > -math.inf else "no inference yet")

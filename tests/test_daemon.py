@@ -257,3 +257,33 @@ def test_lifecycle_state_is_published_every_second(make_daemon):
         assert wait_for(lambda: len(got) >= 2, 3.5) is not None, "no periodic lifecycle message"
     assert all(r.message.state.value == "active" for r in got)
     assert got[1].received - got[0].received > 0.5  # periodic, not a burst
+
+
+@pytest.mark.timeout(40)
+def test_the_watching_controller_drives_the_watch_and_a_hung_inference_thread_stops_the_base(make_daemon):
+    """With the inference in process, the observer's watching controller (inference/watching.py)
+    runs on the node's thread and its command is what the arbiter watches with. If that thread
+    hangs (here: inside the watcher's hook), neither intentions nor watch commands come, and the
+    base stops within the stale limit; it watches again when the thread is back."""
+    d = make_daemon()
+    assert d.watcher is not None and d.node.on_step is not None
+    t = wait_for(lambda: d.arbiter.decide().reason.startswith("watching: "), 8.0)
+    assert t is not None, f"the watcher never drove the watch: {d.arbiter.decide()} {d.arbiter.counters}"
+    assert d.arbiter.counters.get("watch_commands", 0) > 0
+    hook, release, entered = d.node.on_step, threading.Event(), threading.Event()
+
+    def hung(*args):
+        entered.set()
+        release.wait(10.0)
+        hook(*args)
+
+    d.node.on_step = hung
+    assert entered.wait(3.0), "the node never stepped again"
+    t_stop = wait_for(lambda: d._mode is Mode.STOP and commanded_zero(d), 3.0)
+    assert t_stop is not None and t_stop < 2.0, f"still {d._mode} after the inference thread hung"
+    assert d.arbiter.decide().reason == "inference stale"
+    d.node.on_step = hook
+    release.set()
+    assert wait_for(lambda: d.arbiter.decide().reason.startswith("watching: "), 5.0) is not None
+    assert d.node.on_step_errors == 0
+    print(f"\ninference thread hung -> base stop {t_stop:.3f} s")

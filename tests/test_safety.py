@@ -237,3 +237,32 @@ def test_policy_from_config():
         config_from_dict({"commands": {"max_agee": 1}})
     with pytest.raises(ConfigError, match="zenoh.allow_unauthenticated"):
         config_from_dict({"zenoh": {"allow_unauthenticated": "yes"}})
+
+
+def test_the_watching_controllers_command_is_used_while_fresh_clamped_and_never_without_inference():
+    """The watcher's twist (from the in-process inference node) drives the base while it and the
+    intentions are fresh: clamped to the watch limits, and searching even with no performer
+    track. Stale, it falls back to turning toward the performer; without fresh intentions the
+    base stops whatever the watcher says. A non-finite command is counted and dropped."""
+    clock = FakeClock()
+    arb = BaseArbiter(LIM, clock)
+    assert arb.on_watch_command(Twist(1.0, 1.0, 9.0), "watch")
+    assert arb.decide().mode is Mode.STOP  # no intention yet
+    arb.on_intention()
+    d = arb.decide()
+    assert d.mode is Mode.WATCH and d.reason == "watching: watch"
+    assert math.hypot(d.twist.vx, d.twist.vy) == pytest.approx(LIM.watch_max_linear)
+    assert d.twist.wz == pytest.approx(LIM.watch_max_angular)
+    arb.on_watch_command(Twist(0.0, 0.0, 0.9), "sweep")  # performer lost: it searches
+    assert arb.decide().reason == "watching: sweep" and arb.decide().twist.wz == pytest.approx(0.9)
+    assert not arb.on_watch_command(Twist(float("nan"), 0.0, 0.0))
+    assert arb.counters["rejected_watch"] == 1 and arb.decide().twist.wz == pytest.approx(0.9)
+    clock.t += 0.3
+    arb.on_intention()
+    arb.on_performer_bearing(-0.4)
+    clock.t += 0.3  # the watcher's command is 0.6 s old: stale; the bearing rule takes over
+    d = arb.decide()
+    assert d.mode is Mode.WATCH and d.reason == "watching the performer" and d.twist.wz < 0 and d.twist.vx == 0
+    arb.on_watch_command(Twist(0.0, 0.0, 0.5), "watch")
+    clock.t += 0.3  # intentions 0.6 s old: stop, though the watcher's command is fresh
+    assert arb.decide().reason == "inference stale" and arb.decide().twist == Twist()
