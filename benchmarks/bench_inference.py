@@ -5,8 +5,9 @@ the simulation through the real tracker), replayed into the engine. Module count
 the shipped modules under new names (same tables, so the cost per module is the real one); several
 observed robots are copies of the performer's track under other track ids, shifted in the image.
 
-Target: <= 0.2 ms per frame for 7 modules x 1 robot; the cost should grow linearly in
-modules x robots. Prints a table (median and p99, ms) and writes out/bench/inference.json.
+Target: <= 0.2 ms per frame for 7 modules x 1 robot (each module read under its own heading,
+the default); the cost should grow linearly in modules x robots. Also: that default against the
+one view by travel (``heading_mode="travel"``), side by side in one run. Prints a table (median and p99, ms) and writes out/bench/inference.json.
 """
 from __future__ import annotations
 
@@ -75,13 +76,13 @@ def with_robots(frame, n: int):
     return dataclasses.replace(frame, tracks=frame.tracks + extra)
 
 
-def measure_cost(modules, frames, robots: int, repeats: int = 3) -> list[float]:
+def measure_cost(modules, frames, robots: int, repeats: int = 3, heading_mode: str = "module") -> list[float]:
     from inference.intention import IntentionEngine
 
     samples = []
     fr = [with_robots(f, robots) for f in frames]
     for _ in range(repeats):
-        eng = IntentionEngine(modules)
+        eng = IntentionEngine(modules, heading_mode=heading_mode)
         for f in fr:
             t0 = time.perf_counter()
             eng.step(f)
@@ -103,6 +104,18 @@ def main() -> int:
         figures[key] = {**s, "modules": n, "robots": robots, "per_module_robot_us": 1e3 * s["median"] / (n * robots)}
         rows.append((n, robots, f"{s['median']:.3f}", f"{s['p99']:.3f}", f"{figures[key]['per_module_robot_us']:.2f}"))
     print(table(rows, ("modules", "robots", "median ms", "p99 ms", "us per module-robot")))
+    # Each module read under its own heading (the default) against one view by travel, side by
+    # side: interleaved runs of the same frames, 7 modules x 1 robot.
+    side = {"module": [], "travel": []}
+    for _ in range(3):
+        for mode in side:
+            side[mode] += measure_cost(base, frames, 1, repeats=1, heading_mode=mode)
+    by_mode = {m: stats(v) for m, v in side.items()}
+    ratio = by_mode["module"]["median"] / by_mode["travel"]["median"]
+    for m, st in by_mode.items():
+        print(f"heading {m:6s}: median {st['median']:.3f} ms, p99 {st['p99']:.3f} ms (7 x 1)")
+    print(f"module / travel: {ratio:.2f}")
+    figures["heading_side_by_side_7x1"] = {**by_mode, "ratio_module_to_travel": ratio}
     ok = figures["7_modules_x_1_robots"]["median"] <= 0.2
     print(f"target 7 modules x 1 robot <= 0.2 ms: {'met' if ok else 'NOT met'}")
     print("wrote", write("inference", {"frames": len(frames), "cases": figures, "target_ms_7x1": 0.2, "target_met": ok}))

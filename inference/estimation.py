@@ -188,6 +188,7 @@ def point_direction(dx: float, dy: float) -> float:
     return math.atan2(dy, dx)
 
 
+_TWO_PI = 2.0 * math.pi
 #: How the performer's heading is taken (see :class:`PerformerViewEstimator`).
 HEADING_MODES = ("module", "travel")
 #: Default of PerformerViewEstimator.offset_tau_s (s).
@@ -219,6 +220,9 @@ class PerformerViewEstimator:
         #: "travel": one view, the performer facing the way it travels; "module": every module
         #: read with the heading that shows it its own objects (:meth:`view_for`).
         self.heading_mode = heading_mode
+        #: Build the one view by travel (:attr:`last_view`) in "module" mode too (diagnostics: the
+        #: fidelity probe compares it with the performer's true view); "travel" always does.
+        self.travel_view = heading_mode == "travel"
         #: Hysteresis on "in the performer's view" (rad): an object that was in view leaves it
         #: only beyond half the field of view plus this margin (and is then held at the border).
         #: The estimated azimuth is rough (the heading is an estimate, a far object's rough range
@@ -271,6 +275,8 @@ class PerformerViewEstimator:
         self._p: tuple[float, float] = (0.0, 0.0)
         self._stamp_view = 0.0
         self._module_views: dict[tuple[str, ...], SelfView] = {}
+        self._mouths: dict[str, tuple] = {}
+        self._geo: dict[str, tuple] = {}
         self.last_observed = frozenset()
 
     @property
@@ -331,6 +337,7 @@ class PerformerViewEstimator:
             self._off[name] = (dx, dy)
         self._points, self._p, self._stamp_view = points, p, frame.stamp
         self._module_views = {}
+        self._geo = {}
         if self.heading_mode == "module":
             self.last_observed = frozenset(points)
         if heading is None:
@@ -338,6 +345,10 @@ class PerformerViewEstimator:
                 self.last_observed = frozenset()
             self.last_view = SelfView({}, frame.stamp, self.intr.height, self.hfov)
             return self.last_view
+        if self.heading_mode == "module" and not self.travel_view:
+            # Nothing reads the one view by travel: every module has its own (view_for).
+            self.last_view = None
+            return SelfView({}, frame.stamp, self.intr.height, self.hfov)
         if self.heading_mode != "module":
             self.last_observed = frozenset(points)
         for name in list(self._held):
@@ -388,43 +399,56 @@ class PerformerViewEstimator:
         if cached is not None:
             return cached
         half = self.hfov / 2.0
-        known = [n for n in objects if n in self._off]
+        lim = half + 1e-6
+        geo = self._geo
         out: dict[str, ObjectView] = {}
-        if known:
-            dirs = [point_direction(*self._off[n]) for n in known]
-            heading = dirs[0]
-            if len(dirs) > 1:
-                gap = wrap(dirs[1] - dirs[0])
-                if abs(gap) <= 2.0 * half:
-                    heading = wrap(dirs[0] + gap / 2.0)
-            for name in known:
+        known = [n for n in objects if n in self._off]
+        for name in known:
+            if name not in geo:
                 dx, dy = self._off[name]
-                if name in (YELLOW_GOAL, BLUE_GOAL) and self.goal_extent:
-                    dist, az = self._goal_in_view(name, dx, dy, self._points, self._p, heading, half + 1e-6)
+                row = None
+                if name not in (YELLOW_GOAL, BLUE_GOAL) or not self.goal_extent:
+                    row = self._row(math.hypot(dx, dy) - self.object_radius.get(name, 0.0))
+                geo[name] = (math.atan2(dy, dx), row)
+        if known:
+            heading = geo[known[0]][0]
+            if len(known) > 1:
+                gap = wrap(geo[known[1]][0] - heading)
+                if abs(gap) <= 2.0 * half:
+                    heading = wrap(heading + gap / 2.0)
+            for name in known:
+                direction, row = geo[name]
+                if row is None:
+                    dx, dy = self._off[name]
+                    dist, az = self._goal_in_view(name, dx, dy, self._points, self._p, heading, lim)
+                    row = self._row(dist)
                 else:
-                    dist = math.hypot(dx, dy) - self.object_radius.get(name, 0.0)
-                    az = wrap(point_direction(dx, dy) - heading)
-                if abs(az) > half + 1e-6:
+                    az = wrap(direction - heading)
+                if abs(az) > lim:
                     out[name] = ObjectView(side=1 if az > 0 else -1)
                     continue
-                y = floor_row(max(dist, 1e-3), self.mount, self.intr)
-                vis = Visibility.FULL
-                if not math.isfinite(y) or y > self.intr.height - 1:
-                    y, vis = float(self.intr.height - 1), Visibility.PARTIAL
-                out[name] = ObjectView(y=float(y), azimuth=max(-half, min(half, az)), visibility=vis, side=0)
+                out[name] = ObjectView(y=row[0], azimuth=max(-half, min(half, az)), visibility=row[1], side=0)
         view = SelfView(out, self._stamp_view, self.intr.height, self.hfov)
         self._module_views[objects] = view
         return view
 
-    def _goal_in_view(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float],
-                      heading: float, limit: float) -> tuple[float, float]:
-        """(distance m, azimuth rad) of a goal's mouth as the performer sees it: the mouth is a
-        segment ``goal_width`` wide, not a point, so a performer near a goal and off its centre
-        still sees the part in front of it. The mouth lies across the line between the two
-        goals when the observer knows both (the field's long axis); else across the performer's
-        line of sight to it (face on, the widest it can look). Of the mouth, the part within
-        ``limit`` of the heading: its nearest point's distance and its middle's azimuth; none of
-        it: the centre's azimuth (out of view)."""
+    def _row(self, dist: float) -> tuple[float, Visibility]:
+        """(image row px, visibility) of a floor point ``dist`` m ahead: below the image it is
+        at the performer's feet, clipped to the last row and PARTIAL."""
+        y = floor_row(max(dist, 1e-3), self.mount, self.intr)
+        if not math.isfinite(y) or y > self.intr.height - 1:
+            return float(self.intr.height - 1), Visibility.PARTIAL
+        return float(y), Visibility.FULL
+
+    def _mouth(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float]):
+        """A goal's mouth as 9 points (distance m, direction rad in the observer's frame) seen
+        from the performer, at offset (dx, dy): across the line between the two goals when the
+        observer knows both, else across the performer's line of sight. Cached for the frame.
+        None: no direction to lay it across."""
+        key = (name, dx, dy)
+        hit = self._mouths.get(name)
+        if hit is not None and hit[0] == key:
+            return hit[1]
         other = BLUE_GOAL if name == YELLOW_GOAL else YELLOW_GOAL
         cx, cy = p[0] + dx, p[1] + dy
         if other in points:
@@ -432,20 +456,42 @@ class PerformerViewEstimator:
         else:
             ax, ay = -dx, -dy
         n = math.hypot(ax, ay)
-        if n < 1e-6:
+        mouth = None
+        if n >= 1e-6:
+            mx, my = -ay / n, ax / n  # along the mouth
+            half_w = self.field.goal_width / 2.0
+            mouth = []
+            for k in range(-4, 5):
+                s = half_w * k / 4.0
+                ox, oy = dx + s * mx, dy + s * my
+                mouth.append((math.hypot(ox, oy), math.atan2(oy, ox)))
+        self._mouths[name] = (key, mouth)
+        return mouth
+
+    def _goal_in_view(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float],
+                      heading: float, limit: float) -> tuple[float, float]:
+        """(distance m, azimuth rad) of a goal's mouth as the performer sees it: the mouth is a
+        segment ``goal_width`` wide, not a point (:meth:`_mouth`), so a performer near a goal and
+        off its centre still sees the part in front of it. Of the mouth, the part within
+        ``limit`` of the heading: its nearest point's distance and its middle's azimuth; none of
+        it: the centre's azimuth (out of view)."""
+        mouth = self._mouth(name, dx, dy, points, p)
+        if mouth is None:
             return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
-        mx, my = -ay / n, ax / n  # along the mouth
-        half_w = self.field.goal_width / 2.0
-        seen = []
-        for k in range(-4, 5):
-            s = half_w * k / 4.0
-            ox, oy = dx + s * mx, dy + s * my
-            az = wrap(point_direction(ox, oy) - heading)
-            if abs(az) <= limit:
-                seen.append((math.hypot(ox, oy), az))
-        if not seen:
+        near, lo, hi = math.inf, math.inf, -math.inf
+        for d, a in mouth:
+            az = a - heading
+            if az > math.pi:
+                az -= _TWO_PI
+            elif az <= -math.pi:
+                az += _TWO_PI
+            if -limit <= az <= limit:
+                near = d if d < near else near
+                lo = az if az < lo else lo
+                hi = az if az > hi else hi
+        if near == math.inf:
             return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
-        return min(d for d, _ in seen), (min(a for _, a in seen) + max(a for _, a in seen)) / 2.0
+        return near, (lo + hi) / 2.0
 
     def _deadband(self, name: str, y: float, az: float) -> tuple[float, float]:
         """Backlash on the estimated row (px) and azimuth (rad): a change smaller than the

@@ -280,6 +280,7 @@ def test_module_heading_reads_a_performer_orbiting_sideways_behind_its_ball():
     obs = Pose2D(0.0, 1.9, -math.pi / 2)
     ball = (-1.0, 0.0)
     est = PerformerViewEstimator(MOUNT, INTR, F, heading_mode="module")
+    est.travel_view = True  # also the one view by travel, to compare
     r = 0.5
     for i in range(40):
         t = i / 30.0

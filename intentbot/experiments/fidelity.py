@@ -183,6 +183,8 @@ class FidelityProbe:
             self._oracle = baseline.new_scorer()
         states = {sp.name: value_state(sp, true) for sp in self.specs}
         self.oracle_answers.append(self._oracle.observe(tracks.stamp, states)[0])
+        for r in engine.robots.values():
+            r.estimator.travel_view = True  # the view by travel, for the comparison below
         if engine.robots:
             r = engine.robots[min(engine.robots)]
             v = r.estimator.last_view
