@@ -386,6 +386,16 @@ class PerformerViewEstimator:
         self.last_view = SelfView(objects, frame.stamp, self.intr.height, self.hfov)
         return self.last_view
 
+    def view_from_offsets(self, objects: tuple[str, ...], offsets: dict[str, tuple[float, float]],
+                          points: dict[str, tuple[float, float]], p: tuple[float, float], stamp: float = 0.0) -> SelfView:
+        """:meth:`view_for` at given geometry: ``offsets`` performer -> object (m), ``points``
+        the objects and ``p`` the performer in the same frame (any frame: only differences and
+        angles between them count). For a scratch estimator (it replaces the last estimate's
+        geometry)."""
+        self._off, self._points, self._p, self._stamp_view = offsets, points, p, stamp
+        self._module_views, self._geo = {}, {}
+        return self.view_for(objects)
+
     def view_for(self, objects: tuple[str, ...]) -> SelfView:
         """The performer's view as a module looking at ``objects`` would have it (heading mode
         "module"): the heading that puts the module's objects in view, from the offsets of the

@@ -69,11 +69,11 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import _EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best, observer_point
-from inference.memory import ZERO, ObjectMemory, displacement
+from inference.memory import ZERO, ObjectMemory, compose, displacement
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
 from robot.camera_model import CameraMount, Intrinsics
-from robot.field import FieldSpec, PERFORMER
+from robot.field import BALL, FieldSpec, PERFORMER
 from robot.observation import Track, TrackFrame, TrackStatus, Visibility
 
 log = logging.getLogger(__name__)
@@ -173,6 +173,12 @@ class _Robot:
         self.state: dict[str, int | None] = {n: None for n in engine.names}
         self.pending: dict[str, tuple[int | None, int]] = {n: (None, 0) for n in engine.names}
         self.history: dict[str, deque] = {n: deque(maxlen=engine.rise_window + 1) for n in engine.names}
+        #: Where the performer was (odometry frame, m) each frame, with the ball if known:
+        #: (stamp, performer, ball or None); kept ``memory_s``. What a late evidence replays.
+        self.trail: deque = deque()
+        #: Stamp of each module's last frame with evidence (None: never).
+        self.last_evidence: dict[str, float | None] = {n: None for n in engine.names}
+        self.replayed = 0  # periods weighed late (diagnostics)
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
 
@@ -193,6 +199,10 @@ MEMORY_GROWTH = {"yellow_goal": 0.02, "blue_goal": 0.02, "teammate1": 0.02, "tea
 #: every still or wandering family member unknown. An intention named by noise is the worse
 #: error (a defender acts on it), so 0.3 stays.
 NAME_LEVEL = 0.3
+
+#: A module whose evidence resumes after this long without (s) gets the performer's path since
+#: weighed late (:meth:`IntentionEngine._replay`).
+REPLAY_GAP_S = 1.0
 
 
 class IntentionEngine:
@@ -223,7 +233,7 @@ class IntentionEngine:
                  dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
                  name_level: float | None = None, stall_s: float = 1.0, stall_beta: float = 0.1,
-                 heading_mode: str = "module"):
+                 heading_mode: str = "module", replay: bool = True):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -237,6 +247,10 @@ class IntentionEngine:
         if heading_mode not in HEADING_MODES:
             raise ValueError(f"heading_mode must be one of {HEADING_MODES}, got {heading_mode!r}")
         self.heading_mode = heading_mode
+        #: Late evidence (module heading, interp mode): see :meth:`_replay`.
+        self.replay = bool(replay) and heading_mode == "module" and value_mode == "interp"
+        self._pose = ZERO  # the observer in the frame it started in (its odometry), see _odom
+        self._scratch = PerformerViewEstimator(mount, intr, field, heading_mode="module")
         self._value_state = value_state
         self.modules = modules
         self.names = tuple(modules.names)
@@ -326,6 +340,7 @@ class IntentionEngine:
         self._last_stamp = stamp
         self.frames += 1
         moved = displacement(ego_motion, dt)
+        self._pose = compose(self._pose, moved)
         self.memory.advance(moved, dt)
         for r in self.robots.values():
             r.estimator.advance(moved)
@@ -433,9 +448,16 @@ class IntentionEngine:
             view = robot.estimator.estimate(frame, perf, points, pp)
             observed = robot.estimator.last_observed
             per_module = self.heading_mode == "module"
+            if self.replay:
+                self._extend_trail(robot, frame.stamp, pp, points)
             for name in self.names:
                 if not self.objects[name] <= observed:
                     continue  # the observer does not see what this module looks at: no evidence
+                if self.replay:
+                    last = robot.last_evidence[name]
+                    if last is None or frame.stamp - last > REPLAY_GAP_S:
+                        self._replay(robot, name, last, frame.stamp, points)
+                    robot.last_evidence[name] = frame.stamp
                 if per_module:
                     view = robot.estimator.view_for(self.object_order[name])
                 self._accept_state(robot, name, self._value_state(self.specs[name], view))
@@ -465,6 +487,61 @@ class IntentionEngine:
                                 {n: s for n, s in robot.state.items() if s is not None}, "value", probs)
         robot.last = est
         return est
+
+    def _odom(self, p: tuple[float, float]) -> tuple[float, float]:
+        """A point of the observer's current frame in the frame it started in (its odometry)."""
+        c, s = math.cos(self._pose.dth), math.sin(self._pose.dth)
+        return self._pose.dx + c * p[0] - s * p[1], self._pose.dy + s * p[0] + c * p[1]
+
+    def _extend_trail(self, robot: _Robot, stamp: float, pp, points) -> None:
+        trail = robot.trail
+        ball = points.get(BALL)
+        trail.append((stamp, self._odom(pp), None if ball is None else self._odom(ball)))
+        while trail and stamp - trail[0][0] > self.memory_s:
+            trail.popleft()
+
+    def _replay(self, robot: _Robot, name: str, since: float | None, until: float, points) -> None:
+        """Late evidence: a module whose objects the observer had not (or not for a while) had
+        gets them now; the performer's remembered path since ``since`` (its trail, within
+        ``memory_s``) is weighed for it as it would have been, period by period, before this
+        frame's evidence. The objects that stand still (goals, teammates) are where the observer
+        has them now; the ball where it was then (entries without it are skipped). This is the
+        observer's memory of the performer's own motion, not a world model: positions in its
+        odometry frame, from its own sightings."""
+        spec_objects = self.object_order[name]
+        static = {o: self._odom(points[o]) for o in spec_objects if o != BALL and o in points}
+        lo = -math.inf if since is None else since
+        period = self.evidence_period_s
+        interp, spec, arrival = self.interpolators[name], self.specs[name], self.arrival[name]
+        tracker = robot.reliability
+        bucket, acc, last_state, t0 = None, [], None, None
+        for stamp, perf, ball in robot.trail:
+            if not (lo < stamp < until):
+                continue
+            pts = dict(static)
+            if BALL in spec_objects:
+                if ball is None:
+                    continue
+                pts[BALL] = ball
+            if len(pts) != len(spec_objects):
+                continue
+            offsets = {o: (q[0] - perf[0], q[1] - perf[1]) for o, q in pts.items()}
+            view = self._scratch.view_from_offsets(spec_objects, offsets, pts, perf, stamp)
+            v = interp.value(view)
+            if v is None:
+                continue
+            t0 = stamp if t0 is None else t0
+            k = int((stamp - t0) // period) if period > 0 else len(acc)
+            if bucket is not None and k != bucket and acc:
+                tracker.update_one(name, sum(acc) / len(acc), last_state in arrival)
+                robot.replayed += 1
+                acc = []
+            bucket = k
+            acc.append(v)
+            last_state = self._value_state(spec, view)
+        if acc:
+            tracker.update_one(name, sum(acc) / len(acc), last_state in arrival)
+            robot.replayed += 1
 
     def _accept_state(self, robot: _Robot, name: str, s: int) -> None:
         """The debounced value state (hysteresis at bin edges, see the module docstring)."""

@@ -99,30 +99,34 @@ class ReliabilityTracker:
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
         for name in self.names:
-            v = values.get(name)
-            if v is not None and not math.isfinite(v):
-                v = None
-            prev = self._v[name]
-            here = bool(arrived and arrived.get(name))
-            if here and self._at[name] and v is not None:
-                # Arrived then and now: the task is achieved; V moving between the states where
-                # it is achieved (a learned table's few-percent steps there) is neither progress
-                # nor regress.
-                self._still[name] = 0
-                continue
-            self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
-            changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
-            if v is not None and (not self.hysteresis or prev is None or changed):
-                self._v[name], self._at[name] = v, here
-            if v is None or prev is None or changed:
-                self._still[name] = 0
-            elif self.stall_after:
-                # Unchanged: a performer pursuing this task would be making progress, unless it
-                # has arrived.
-                self._still[name] += 1
-                if self._still[name] > self.stall_after and not here:
-                    self.g[name] = max(0.0, self.g[name] - self.stall_beta)
+            self.update_one(name, values.get(name), bool(arrived and arrived.get(name)))
         return dict(self.g)
+
+    def update_one(self, name: str, v: float | None, here: bool = False) -> float:
+        """One module's update (see :meth:`update`): ``v`` its V now (None: no evidence),
+        ``here``: the performer is in one of its arrival states. Returns its g."""
+        if v is not None and not math.isfinite(v):
+            v = None
+        prev = self._v[name]
+        if here and self._at[name] and v is not None:
+            # Arrived then and now: the task is achieved; V moving between the states where
+            # it is achieved (a learned table's few-percent steps there) is neither progress
+            # nor regress.
+            self._still[name] = 0
+            return self.g[name]
+        self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
+        changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
+        if v is not None and (not self.hysteresis or prev is None or changed):
+            self._v[name], self._at[name] = v, here
+        if v is None or prev is None or changed:
+            self._still[name] = 0
+        elif self.stall_after:
+            # Unchanged: a performer pursuing this task would be making progress, unless it
+            # has arrived.
+            self._still[name] += 1
+            if self._still[name] > self.stall_after and not here:
+                self.g[name] = max(0.0, self.g[name] - self.stall_beta)
+        return self.g[name]
 
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}

@@ -74,8 +74,9 @@ def test_each_observed_robot_has_its_own_reliabilities(modules):
 
 @pytest.mark.timeout(20)
 def test_a_still_performer_gives_no_evidence_even_with_everything_in_view(modules):
-    """No rule presumes what a performer faces: a performer that has not moved has an unknown
-    heading, so no module's g moves and the answer stays unknown however the scene looks."""
+    """No rule presumes what a performer faces: every module is read under its own heading, and
+    a performer that does not move makes no module's V rise, so no g moves and the answer stays
+    unknown however the scene looks (its direction of travel stays unknown too)."""
     eng = IntentionEngine(modules)
     ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
     goal = Track(8, "blue_goal", TrackStatus.CONFIRMED, 60.0, 60.0, 70.0, 60.0, 22.0)
@@ -272,3 +273,22 @@ def test_the_heading_mode_is_configured_from_the_robot_config(tmp_path):
         load_config(path)
     with pytest.raises(ValueError, match="heading_mode"):
         IntentionEngine(eng.modules, heading_mode="ball")
+
+
+@pytest.mark.timeout(20)
+def test_a_goal_found_late_has_the_performers_path_weighed_for_it(modules):
+    """The performer drives toward the blue goal for 2 s before the observer first sees that
+    goal: from then, the path it remembers (in its own odometry frame) is weighed for GoToBlue
+    period by period, so its g has the rises of the approach; without the late evidence it
+    starts from nothing when the goal appears."""
+    goal = Track(8, "blue_goal", TrackStatus.CONFIRMED, 60.0, 60.0, 70.0, 60.0, 22.0)
+    g = {}
+    for replay in (True, False):
+        eng = IntentionEngine(modules, replay=replay)
+        for i in range(75):
+            p = _perf(1, u=250.0 - 2.0 * i, bottom=130.0 - 0.8 * i, width=40.0 - 0.35 * i)
+            (est,) = eng.step(TrackFrame(i / 30.0, i, 320, 240, (p,) if i < 60 else (p, goal)))
+        g[replay] = est.g["GoToBlue"]
+        assert (eng.robots[1].replayed > 0) is replay
+    assert g[True] >= 0.3 > g[False]
+    assert IntentionEngine(modules, heading_mode="travel").replay is False  # module heading only
