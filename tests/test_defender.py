@@ -46,13 +46,35 @@ def test_blocking_point_is_on_the_segment_between_ball_and_goal(me, ball, goal):
     n = math.dist(ball, goal)
     if n < 1e-3:
         return
-    p = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max)
-    assert _cross(ball, goal, p) < 1e-6
-    s = math.dist(ball, p)
-    assert s <= n + 1e-9  # never beyond the goal
-    assert (p[0] - ball[0]) * (goal[0] - ball[0]) + (p[1] - ball[1]) * (goal[1] - ball[1]) >= -1e-9  # goal side
-    if n > P.standoff_min:
-        assert P.standoff_min - 1e-9 <= s <= P.standoff_max + 1e-9
+    for speed in (None, P.max_speed):
+        p = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max, speed, P.ball_speed, P.lead_margin_s)
+        assert _cross(ball, goal, p) < 1e-6
+        s = math.dist(ball, p)
+        assert s <= n + 1e-9  # never beyond the goal
+        assert (p[0] - ball[0]) * (goal[0] - ball[0]) + (p[1] - ball[1]) * (goal[1] - ball[1]) >= -1e-9  # goal side
+        if n > P.standoff_min:
+            assert P.standoff_min - 1e-9 <= s <= P.standoff_max + 1e-9
+    # With its speed: reached before the ball, unless no point of the segment is (then the farthest).
+    hi = min(P.standoff_max, n)
+    if speed is not None and n > P.standoff_min and s < hi - 1e-6:
+        assert math.dist(me, p) / speed + P.lead_margin_s <= s / P.ball_speed + 1e-9
+
+
+def test_a_defender_beside_the_ball_gets_ahead_of_it_instead_of_racing_it():
+    """Beside the ball, 0.6 m off its line to the goal: the nearest blocking point is one the
+    ball would reach first; the one chosen lies farther toward the goal, where the defender
+    arrives first."""
+    ball, goal, me = (0.0, 0.0), (-3.0, 0.0), (-0.2, 0.6)
+    clear = P.keepout_ball + P.slide_margin
+    near = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max)
+    lead = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max, P.max_speed, P.ball_speed, P.lead_margin_s,
+                          clear)
+    assert math.dist(ball, lead) > math.dist(ball, near) + 0.2
+    assert math.dist(me, lead) / P.max_speed + P.lead_margin_s <= math.dist(ball, lead) / P.ball_speed + 1e-9
+    # the straight way there passes the ball outside its keep-out and slide band
+    t = max(0.0, min(1.0, ((ball[0] - me[0]) * (lead[0] - me[0]) + (ball[1] - me[1]) * (lead[1] - me[1]))
+                     / math.dist(me, lead) ** 2))
+    assert math.dist(ball, (me[0] + t * (lead[0] - me[0]), me[1] + t * (lead[1] - me[1]))) >= clear - 1e-9
 
 
 def test_shot_targets_the_line_to_that_goal_and_a_pass_the_lane():

@@ -14,10 +14,13 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
 
 * ``intention`` (the inferred intention) and ``oracle`` (the true one, given at the start): on
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
-  ``standoff_min`` and ``standoff_max`` m from the ball, at the point of that segment nearest to
-  the robot (the blocking point it reaches first); on PassToTeammate1/2 the same on the lane
-  from the ball to that teammate (short of the teammate's keep-out); on a GoTo intention or
-  unknown it holds position and watches.
+  ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
+  goal): from the point of that segment nearest to the robot, the first it reaches
+  ``lead_margin_s`` before a ball leaving now at ``ball_speed`` would, on a straight path clear
+  of the ball's keep-out (:func:`blocking_point`: a defender beside the ball gets ahead of it
+  rather than racing it along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from the ball to that
+  teammate (short of the teammate's keep-out); on a GoTo intention or unknown it holds position
+  and watches.
 * ``reactive``: what a robot without intention inference can do: it waits until the ball moves
   (speed above ``ball_moving``), extrapolates the ball's velocity and goes to the first point of
   the ball's path it can reach in time (:func:`intercept_point`).
@@ -29,7 +32,9 @@ at most ``max_speed`` m/s (proportional near the target), while yawing to face t
 as the defender itself knows them): a target inside a keep-out disc grown by :func:`clearance`
 is moved to that rim; it closes on a body no faster than :func:`approach_limit` (slowing down
 before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``,
-and inside the disc it backs out, never toward another body. A body so near that its floor
+and inside the disc it backs out, never toward another body; a body in the straight way to the
+target is passed on its tangent, ``detour_margin`` outside the slide band, at full speed
+(:func:`detour`), not followed along its rim. A body so near that its floor
 contact is below the image is kept no farther than the image's bottom row allows
 (:meth:`ObjectMemory.cut_range`), not at the range it was last measured at.
 
@@ -69,11 +74,15 @@ class DefenderParams:
     turn_gain: float = 2.5  # (rad/s) per rad of bearing
     arrive_tol: float = 0.04  # m: no creeping round the target
     standoff_min: float = 0.6  # m from the ball
-    standoff_max: float = 1.0  # m from the ball
+    standoff_max: float = 2.5  # m from the ball: the farthest blocking point
+    goal_margin: float = 0.3  # m: a shot's blocking point stays this far in front of the goal
+    ball_speed: float = 0.5  # m/s: how fast a ball that leaves now is taken to travel
+    lead_margin_s: float = 0.3  # s: the blocking point is reached this long before that ball
     keepout_performer: float = 0.55  # m
     keepout_teammate: float = 0.5  # m
     keepout_ball: float = 0.42  # m, except for the reactive strategy, which goes for the ball
     slide_margin: float = 0.15  # m: within this of a keep-out rim it only slides round
+    detour_margin: float = 0.1  # m: a body in the way is passed this far outside its slide band
     brake_gain: float = 2.0  # (m/s) per m: closing speed on a body beyond the slide margin
     near_speed: float = 0.4  # m/s: speed limit within the slide margin of a keep-out rim
     ball_moving: float = 0.25  # m/s: the reactive defender acts above this ball speed
@@ -184,10 +193,26 @@ def keep_out(target: XY, discs: list[tuple[XY, float]], margin: float = 0.0) -> 
     return x, y
 
 
-def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float) -> XY:
-    """The point of the segment from ``ball`` toward ``dest`` between ``s_min`` and ``s_max`` m
-    from the ball nearest to ``me`` (m, one frame). A destination nearer than ``s_min`` gives
-    the midpoint of ball and destination."""
+def _segment_distance(p: XY, a: XY, b: XY) -> float:
+    """Distance (m) of point ``p`` from the segment ``a`` - ``b``."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    n2 = dx * dx + dy * dy
+    t = 0.0 if n2 < 1e-12 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / n2))
+    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
+
+
+def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed: float | None = None,
+                   ball_speed: float = 0.5, margin_s: float = 0.3, clear_m: float = 0.0, step: float = 0.05,
+                   on_line_m: float = 0.2) -> XY:
+    """A point of the segment from ``ball`` toward ``dest`` between ``s_min`` and ``s_max`` m from
+    the ball (m, one frame). Without ``speed``: the one nearest to ``me``. With the defender's
+    ``speed`` (m/s): the first one from that nearest point toward ``dest`` that the defender
+    reaches ``margin_s`` s before a ball leaving now at ``ball_speed`` m/s would, on a straight
+    path that passes no nearer than ``clear_m`` to the ball; else the farthest (a defender beside
+    the ball gets ahead of it instead of racing it along its path). A defender already on the
+    line (within ``on_line_m``) ahead of the ball stands its ground: the nearest point (being hit
+    there is the block). A destination nearer than ``s_min`` gives the midpoint of ball and
+    destination."""
     dx, dy = dest[0] - ball[0], dest[1] - ball[1]
     n = math.hypot(dx, dy)
     if n < 1e-6:
@@ -197,8 +222,16 @@ def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float) -> XY
     lo = min(s_min, hi)
     if n <= s_min:
         lo = hi = n / 2.0
-    s = (me[0] - ball[0]) * ux + (me[1] - ball[1]) * uy
-    s = max(lo, min(hi, s))
+    s_me = (me[0] - ball[0]) * ux + (me[1] - ball[1]) * uy
+    s = max(lo, min(hi, s_me))
+    on_line = s_me >= 0.0 and abs((me[0] - ball[0]) * uy - (me[1] - ball[1]) * ux) <= on_line_m
+    if speed is not None and speed > 0.0 and ball_speed > 0.0 and not on_line:
+        while s < hi:
+            px, py = ball[0] + s * ux, ball[1] + s * uy
+            if (math.hypot(px - me[0], py - me[1]) / speed + margin_s <= s / ball_speed
+                    and _segment_distance(ball, me, (px, py)) >= clear_m):
+                break
+            s = min(hi, s + step)
     return ball[0] + s * ux, ball[1] + s * uy
 
 
@@ -248,13 +281,43 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
     dest = scene.objects.get(dest_name)
     if dest is None:
         return Decision(None, heading, f"hold: {intention} but {dest_name} is not known")
-    s_max = params.standoff_max
+    far = math.hypot(dest[0] - scene.ball[0], dest[1] - scene.ball[1])
     if what == "pass":  # stop short of the receiver's keep-out
-        s_max = min(s_max, math.hypot(dest[0] - scene.ball[0], dest[1] - scene.ball[1])
-                    - params.keepout_teammate - clearance(params))
-    p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05))
+        s_max = min(params.standoff_max, far - params.keepout_teammate - clearance(params))
+    else:  # in front of the goal
+        s_max = min(params.standoff_max, far - params.goal_margin)
+    p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05), params.max_speed,
+                       params.ball_speed, params.lead_margin_s, params.keepout_ball + params.slide_margin)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
     return Decision(keep_out(p, obstacles(scene, params, ball=True), clearance(params)), heading, reason)
+
+
+def detour(me: XY, target: XY, discs: list[tuple[XY, float]], margin: float) -> XY:
+    """Where to head for ``target`` (m, one frame) round keep-out ``discs`` (centre, radius m)
+    grown by ``margin``: the target itself while the straight way there clears every grown disc;
+    else, for the nearest disc in the way, the point where the way touches it (the tangent on
+    the side nearer the target's direction). From inside a grown disc: the target (the slide
+    rule of :func:`drive_twist` takes over there). A body that moves (the ball, the performer)
+    is passed at full speed rather than followed along its rim."""
+    best = None
+    for (cx, cy), r0 in discs:
+        R = r0 + margin
+        d = math.hypot(cx - me[0], cy - me[1])
+        if d <= R or _segment_distance((cx, cy), me, target) >= R:
+            continue
+        if math.hypot(target[0] - cx, target[1] - cy) < R:
+            continue  # the target itself is by this body: going there is the slide rule's business
+        if best is None or d < best[0]:
+            best = (d, (cx, cy), R)
+    if best is None:
+        return target
+    d, (cx, cy), R = best
+    base = math.atan2(cy - me[1], cx - me[0])
+    a = math.asin(min(1.0, R / d))
+    want = math.atan2(target[1] - me[1], target[0] - me[0])
+    side = min((base + a, base - a), key=lambda h: abs(_wrap(h - want)))
+    length = math.sqrt(max(d * d - R * R, 0.0))
+    return me[0] + length * math.cos(side), me[1] + length * math.sin(side)
 
 
 def approach_limit(d: float, r: float, params: DefenderParams) -> float:
@@ -297,7 +360,12 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
         d = math.hypot(ex, ey)
         if d > params.arrive_tol:
             v = min(params.max_speed, params.gain * d)
-            vx, vy = ex / d * v, ey / d * v
+            wx, wy = detour((x, y), decision.target_xy, obstacles(scene, params, ball=avoid_ball),
+                            params.slide_margin + params.detour_margin)
+            ex, ey = wx - x, wy - y
+            dw = math.hypot(ex, ey)
+            if dw > 1e-9:
+                vx, vy = ex / dw * v, ey / dw * v
     limits, near = [], False
     backx = backy = 0.0
     for (cx, cy), r in obstacles(scene, params, ball=avoid_ball):
