@@ -570,3 +570,22 @@ def test_the_monitor_shows_the_decision():
     console = Console(width=200, record=True, file=open("/dev/null", "w"))
     console.print(render(state, time.time()))
     assert "block the shot line" in console.export_text()
+
+
+def test_a_body_in_the_way_is_passed_on_its_tangent_outside_its_slide_band():
+    """The ball between the defender and its target: it heads for the tangent point of the
+    ball's grown disc on the side nearer the target, so it passes the ball at full speed outside
+    the slide band; with the way clear (or from inside the band) it heads for the target."""
+    from intentbot.roles.defender import detour
+
+    me, target, ball = (0.0, 0.0), (3.0, 0.1), (1.5, 0.0)
+    grown = P.keepout_ball + P.slide_margin + P.detour_margin
+    w = detour(me, target, [(ball, P.keepout_ball)], P.slide_margin + P.detour_margin)
+    assert w != target and w[1] > 0.0  # round the side of the target (it lies a little to the left)
+    assert math.dist(w, ball) == pytest.approx(grown, abs=1e-9)  # the tangent point
+    assert math.hypot(w[0], w[1]) ** 2 + grown ** 2 == pytest.approx(math.dist(me, ball) ** 2)  # a right angle there
+    assert detour(me, (0.0, 3.0), [(ball, P.keepout_ball)], P.slide_margin + P.detour_margin) == (0.0, 3.0)
+    assert detour((1.5, 0.5), target, [(ball, P.keepout_ball)], P.slide_margin + P.detour_margin) == target
+    sc = Scene((0.0, 0.0, 0.0), ball=ball, performer=(5.0, 5.0))
+    tw = drive_twist(sc, Decision(target, None, "test"), P)
+    assert tw.vy > 0.0 and math.hypot(tw.vx, tw.vy) == pytest.approx(P.max_speed)
