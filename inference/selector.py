@@ -68,31 +68,35 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
 
 
 #: Parameters of :func:`intention_probabilities` (see there), chosen by the Brier score over
-#: the modules and "none" on the procedural families (geometric, seeds 1-2, 40 demonstrations of
-#: each of the seven modules and of "none": the tuning set; the answer at the end of each): over
-#: gain 2-12, offset 0-0.7, bonus 0-4 the best was 4 / 0.2 / 2.0, Brier 0.573 (0.699 with the
-#: earlier 6 / 0.5 / 3.0, which were chosen on the four Table 2 rows, a still, a wandering and a
-#: change-of-mind performer, where "unknown" is right far more often than on the families). The
-#: reliability diagram of the tuning set with them (with the engine as it was fitted): every bin
-#: of 30 or more answers within 0.03 of the diagonal but the top one (0.94 confident, 0.86
-#: right); docs/results.md has it on the seeds that took no part.
-PROB_GAIN = 4.0
-PROB_OFFSET = 0.2
-PROB_NAMED_BONUS = 2.0
+#: the modules and "none" on the procedural families (geometric, seeds 1-2, 20 demonstrations of
+#: each of the seven modules and of "none": the tuning set; the answer at the end of each), with
+#: the engine as it is (each module read under its own heading, late evidence): over gain 0.5-5,
+#: offset 0-0.6, bonus 0.5-3.5 and "none" bias 0-3 the best was 1 / 0.1 / 2.5 / 1.5, Brier 0.486
+#: (0.524 with the earlier 4 / 0.2 / 2.0 / 0, which left an unknown answer 0.23 confident and
+#: right 0.39 of the time, and a named one 0.95 confident and right 0.67). Every bin of 30 or
+#: more answers of the tuning set lies within 0.05 of the diagonal with them; docs/results.md
+#: has the diagram on the seeds that took no part. The small gain says the reliabilities at the
+#: end carry little more than which module was named.
+PROB_GAIN = 1.0
+PROB_OFFSET = 0.1
+PROB_NAMED_BONUS = 2.5
+PROB_NONE_BIAS = 1.5
 
 
 def intention_probabilities(g: Mapping[str, float], n_variables: Mapping[str, int], selection: Selection,
                             band: float = 0.0, gain: float = PROB_GAIN, offset: float = PROB_OFFSET,
-                            named_bonus: float = PROB_NAMED_BONUS) -> dict[str, float]:
+                            named_bonus: float = PROB_NAMED_BONUS, none_bias: float = PROB_NONE_BIAS) -> dict[str, float]:
     """The probability that each module is the performer's intention, from the reliabilities:
-    a softmax over the modules and one more outcome, "none of them" (score 0), of the scores
+    a softmax over the modules and one more outcome, "none of them", of the scores
     ``gain * (g - offset)``, the selected intention's raised by ``named_bonus`` (it won the
     selector's tie-breaks: several modules sit at g = 1 during a shot, Fig. 18, and only one is
-    the intention). With every g at 0 "none of them" takes most of the mass. The returned
-    values sum to at most 1; 1 - sum is "none of them". One function, so the confidence the
-    intention record publishes has one definition."""
+    the intention); "none of them" scores 0, or ``none_bias`` while nothing is named. With every
+    g at 0 "none of them" takes most of the mass. The returned values sum to at most 1;
+    1 - sum is "none of them". One function, so the confidence the intention record publishes
+    has one definition."""
     scores = {n: gain * (float(v) - offset) + (named_bonus if n == selection.intention else 0.0) for n, v in g.items()}
-    top = max([0.0, *scores.values()])
+    none = none_bias if selection.intention is None else 0.0
+    top = max([none, *scores.values()])
     ex = {n: math.exp(s - top) for n, s in scores.items()}
-    den = math.exp(-top) + sum(ex.values())
+    den = math.exp(none - top) + sum(ex.values())
     return {n: e / den for n, e in ex.items()}
