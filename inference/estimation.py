@@ -400,8 +400,9 @@ class PerformerViewEstimator:
         """The performer's view as a module looking at ``objects`` would have it (heading mode
         "module"): the heading that puts the module's objects in view, from the offsets of the
         last :meth:`estimate`. One object: facing it. Two: facing between them when both fit in
-        the field of view, else facing the first (the modules' servoed actions keep their first
-        object centred) with the second out of view on its side. The heading comes from the
+        the field of view, else turned toward the second as far as the first (the one the
+        modules' servoed actions keep in front) stays in view: the first at the edge, the second
+        in view if some of it reaches in (a goal's mouth is wide), else out on its side. The heading comes from the
         module, never from what the performer does: every module is read under its own
         hypothesis (see ``docs/method.md``). Objects the observer neither sees nor remembers are
         out of view."""
@@ -423,9 +424,10 @@ class PerformerViewEstimator:
         if known:
             heading = geo[known[0]][0]
             if len(known) > 1:
+                # Turned toward the second as far as the first stays in view: between them when
+                # both fit, else the first at the edge (a goal's mouth may still reach in).
                 gap = wrap(geo[known[1]][0] - heading)
-                if abs(gap) <= 2.0 * half:
-                    heading = wrap(heading + gap / 2.0)
+                heading = wrap(heading + max(-(half - 1e-3), min(half - 1e-3, gap / 2.0)))
             for name in known:
                 direction, row = geo[name]
                 if row is None:
