@@ -26,6 +26,7 @@ import argparse
 import json
 import logging
 import math
+import signal
 import sys
 import threading
 import time
@@ -307,8 +308,13 @@ def cmd_twist(args) -> int:
             return 1
         t0 = time.monotonic()
         k = 0
+        # Ctrl-C sets a flag the loop reads between commands, never an exception inside a zenoh
+        # call (which could leave the session unable to send the zero below, or to close).
+        stop = threading.Event()
+        main = threading.current_thread() is threading.main_thread()  # only there can a handler be set
+        previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if main else None
         try:
-            while time.monotonic() - t0 < args.seconds:
+            while time.monotonic() - t0 < args.seconds and not stop.is_set():
                 link.twist(args.vx, args.vy, args.wz, args.ttl)
                 sent += 1
                 if link.base is not None:
@@ -320,9 +326,13 @@ def cmd_twist(args) -> int:
                 k += 1
                 delay = t0 + k * period - time.monotonic()  # absolute deadlines: no drift
                 if delay > 0:
-                    time.sleep(delay)
-        except KeyboardInterrupt:
+                    stop.wait(delay)
+        except KeyboardInterrupt:  # a SIGINT before the handler was in place
             interrupted = True
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+        interrupted = interrupted or stop.is_set()
         link.twist(0.0, 0.0, 0.0, args.ttl)  # stop now rather than after the time to live
     finally:
         link.close()
