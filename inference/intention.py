@@ -69,7 +69,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import _EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best, observer_point
-from inference.memory import ZERO, ObjectMemory, compose, displacement
+from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
 from robot.camera_model import CameraMount, Intrinsics
@@ -490,8 +490,7 @@ class IntentionEngine:
 
     def _odom(self, p: tuple[float, float]) -> tuple[float, float]:
         """A point of the observer's current frame in the frame it started in (its odometry)."""
-        c, s = math.cos(self._pose.dth), math.sin(self._pose.dth)
-        return self._pose.dx + c * p[0] - s * p[1], self._pose.dy + s * p[0] + c * p[1]
+        return move_point(p, inverse(self._pose))
 
     def _extend_trail(self, robot: _Robot, stamp: float, pp, points) -> None:
         trail = robot.trail

@@ -8,6 +8,8 @@ and the fast measurement path can never disagree about where things are or how b
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 #: Names of the objects the camera looks for. Detection, tracking, the wire schema and the
@@ -109,3 +111,12 @@ class WorldLayout:
     ball: tuple[float, float] = (0.0, 0.0)
     teammate1: tuple[float, float] = (-1.0, 1.4)
     teammate2: tuple[float, float] = (-1.0, -1.4)
+
+
+def segment_distance(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Distance (m) from point ``c`` to the segment ``a`` - ``b`` (any one planar frame)."""
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
+    n2 = dx * dx + dy * dy
+    t = 0.0 if n2 < 1e-12 else max(0.0, min(1.0, ((c[0] - ax) * dx + (c[1] - ay) * dy) / n2))
+    return math.hypot(c[0] - ax - t * dx, c[1] - ay - t * dy)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 
-from robot.field import BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL
+from robot.field import BLUE_GOAL, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
 from robot.kinematics import Twist
 
 log = logging.getLogger(__name__)
@@ -78,15 +78,6 @@ def _clamp(x: float, lim: float) -> float:
 def _unit(x: float, y: float) -> tuple[float, float]:
     n = math.hypot(x, y)
     return (x / n, y / n) if n > 1e-9 else (1.0, 0.0)
-
-
-def segment_distance(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
-    """Distance (m) from point ``c`` to the segment a-b (field frame)."""
-    ax, ay = a
-    dx, dy = b[0] - ax, b[1] - ay
-    L2 = dx * dx + dy * dy
-    t = 0.0 if L2 < 1e-12 else max(0.0, min(1.0, ((c[0] - ax) * dx + (c[1] - ay) * dy) / L2))
-    return math.hypot(c[0] - ax - t * dx, c[1] - ay - t * dy)
 
 
 CONTACT = 0.32  # m: robot centre to ball centre while pushing (robot + ball radius + 1 cm)

@@ -48,7 +48,7 @@ import math
 import threading
 from dataclasses import dataclass, field
 
-from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL
+from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
 from robot.kinematics import Twist
 
 #: Strategy names (``intentbot bench defend``, the decision message's ``strategy``).
@@ -193,14 +193,6 @@ def keep_out(target: XY, discs: list[tuple[XY, float]], margin: float = 0.0) -> 
     return x, y
 
 
-def _segment_distance(p: XY, a: XY, b: XY) -> float:
-    """Distance (m) of point ``p`` from the segment ``a`` - ``b``."""
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    n2 = dx * dx + dy * dy
-    t = 0.0 if n2 < 1e-12 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / n2))
-    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
-
-
 def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed: float | None = None,
                    ball_speed: float = 0.5, margin_s: float = 0.3, clear_m: float = 0.0, step: float = 0.05,
                    on_line_m: float = 0.2) -> XY:
@@ -229,7 +221,7 @@ def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed
         while s < hi:
             px, py = ball[0] + s * ux, ball[1] + s * uy
             if (math.hypot(px - me[0], py - me[1]) / speed + margin_s <= s / ball_speed
-                    and _segment_distance(ball, me, (px, py)) >= clear_m):
+                    and segment_distance(ball, me, (px, py)) >= clear_m):
                 break
             s = min(hi, s + step)
     return ball[0] + s * ux, ball[1] + s * uy
@@ -303,7 +295,7 @@ def detour(me: XY, target: XY, discs: list[tuple[XY, float]], margin: float) -> 
     for (cx, cy), r0 in discs:
         R = r0 + margin
         d = math.hypot(cx - me[0], cy - me[1])
-        if d <= R or _segment_distance((cx, cy), me, target) >= R:
+        if d <= R or segment_distance((cx, cy), me, target) >= R:
             continue
         if math.hypot(target[0] - cx, target[1] - cy) < R:
             continue  # the target itself is by this body: going there is the slide rule's business
