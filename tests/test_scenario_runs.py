@@ -189,3 +189,15 @@ def test_intention_probabilities_published_or_from_g():
     assert p == {"A": 0.0, "B": 0.0, "none": 1.0}
     p = intention_probabilities(SimpleNamespace(g={"A": 1.0, "B": 1.0}, probabilities={"A": 0.6, "B": 0.1}), names)
     assert p == pytest.approx({"A": 0.6, "B": 0.1, "none": 0.3})  # published: the rest is "none"
+
+
+def test_the_answer_for_a_performer_out_of_view_is_the_last_belief_while_remembered():
+    from types import SimpleNamespace
+
+    from intentbot.experiments.scenario import believed_estimate
+
+    now, last = SimpleNamespace(stamp=5.0, intention="GoToBall"), SimpleNamespace(stamp=2.0, intention="ShootBlue")
+    assert believed_estimate(now, last, 5.0, 10.0) is now  # in view: this frame's estimate
+    assert believed_estimate(None, last, 11.9, 10.0) is last  # out of view: what it still believes
+    assert believed_estimate(None, last, 12.1, 10.0) is None  # forgotten: unknown
+    assert believed_estimate(None, None, 1.0, 10.0) is None

@@ -855,6 +855,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                 times[k].append(t)
                 for m in methods:
                     e = _main_estimate(ests[m]) if matcher is None else matcher.estimate_of(robots[k], ests[m])
+                    e = believed_estimate(e, last_est[k][m], t, engine.forget_after_s)
                     last_est[k][m] = e
                     answers[k][m].append(e.intention if e else None)
                     if m == "value" and e is not None and e.track_id in engine.robots and specs[k].truth in engine.objects:
@@ -901,6 +902,16 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     all_times = [x for ts in times for x in ts]
     return TrialResult(scenario.name, scenario.truth, seed, max(all_times) if all_times else 0.0, results[0].task_done,
                        results[0].methods, series, dropped, results)
+
+
+def believed_estimate(now, last, t: float, hold_s: float):
+    """What the observer believes of a performer at ``t`` (s): its estimate of this frame
+    ``now``, or, while the performer is out of view (None this frame: it turned away, or the
+    performer is behind something), the ``last`` one while it is at most ``hold_s`` old (the
+    engine remembers a performer that long). None when there is neither."""
+    if now is not None:
+        return now
+    return last if last is not None and t - last.stamp <= hold_s else None
 
 
 def _main_estimate(ests):
