@@ -40,10 +40,10 @@ performer-coloured track id each):
    median first correct 2.47 -> 2.17 s plain and 2.50 -> 2.17 s with noise x2 and 10 % drops;
    successes 310 of 320 over the four rows and both conditions, 311 without). A module whose
    objects the observer did not see during a whole period gets no evidence (g unchanged). A
-   STALL costs g: a module whose V stood still for more than ``stall_s`` (1 s) of periods with
-   evidence, while its accepted value state is not one of its arrival states
-   (:func:`arrival_states`, read from its learned transition counts), loses ``stall_beta`` (0.1)
-   each further period (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a
+   STALL costs g: a module whose mean V over the last ``stall_s`` (2 s) of periods with evidence
+   is no higher than over the ``stall_s`` before (no net progress), while its accepted value
+   state is not one of its arrival states (:func:`arrival_states`, read from its learned
+   transition counts), loses ``stall_beta`` (0.1) that period (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a
    task makes progress until it arrives, so a shot's g no longer keeps the rises the approach to
    the ball gave it when the performer only went to the ball (docs/method.md has the figures).
    ``value_mode="discrete"`` is the frame-by-frame rule on the debounced value state;
@@ -179,6 +179,9 @@ class _Robot:
         #: Stamp of each module's last frame with evidence (None: never).
         self.last_evidence: dict[str, float | None] = {n: None for n in engine.names}
         self.replayed = 0  # periods weighed late (diagnostics)
+        #: The ball (odometry frame, m) as it counts for this performer while another one owns
+        #: it (see IntentionEngine._points_for); None while it is not held.
+        self.ball_held: tuple[float, float] | None = None
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
 
@@ -199,6 +202,11 @@ MEMORY_GROWTH = {"yellow_goal": 0.02, "blue_goal": 0.02, "teammate1": 0.02, "tea
 #: every still or wandering family member unknown. An intention named by noise is the worse
 #: error (a defender acts on it), so 0.3 stays.
 NAME_LEVEL = 0.3
+
+#: A performer this near the ball (centre to centre, m) takes it: the ball's motion from then on
+#: is its doing (IntentionEngine._update_ball_owner). A robot of radius 0.2 m touches a ball of
+#: radius 0.04 m at 0.24 m; a dribbler stays within about 0.35 m.
+OWN_BALL_M = 0.4
 
 #: A module whose evidence resumes after this long without (s) gets the performer's path since
 #: weighed late (:meth:`IntentionEngine._replay`).
@@ -232,7 +240,7 @@ class IntentionEngine:
                  max_robots: int = 16, value_mode: str = "interp", evidence_period_s: float = 0.3,
                  dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
-                 name_level: float | None = None, stall_s: float = 1.0, stall_beta: float = 0.1,
+                 name_level: float | None = None, stall_s: float = 2.0, stall_beta: float = 0.1,
                  heading_mode: str = "module", replay: bool = True):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
@@ -276,7 +284,7 @@ class IntentionEngine:
             raise ValueError(f"stall_s must be finite and >= 0, got {stall_s!r}")
         if not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):
             raise ValueError(f"stall_beta must be within [0, 1], got {stall_beta!r}")
-        # The stall: evidence periods of unchanged V after which g starts to fall (interp mode).
+        # The stall: the window (evidence periods) over which V must make net progress (interp mode).
         self.stall_after = (max(1, int(round(stall_s / evidence_period_s))) if (stall_s > 0.0 and value_mode == "interp"
                                                                               and evidence_period_s > 0.0) else 0)
         self.stall_beta = float(stall_beta)
@@ -308,6 +316,7 @@ class IntentionEngine:
         # continuous, so estimation jitter would otherwise read as rises and falls).
         self.eps = ({n: dv_band * self.ranges[n] for n in self.names} if value_mode == "interp" else EQUAL_EPS)
         self.robots: dict[int, _Robot] = {}
+        self._owner: int | None = None  # the performer track that moves the ball (_update_ball_owner)
         self.dropped: Counter = Counter()
         self.frames = 0
         self._last_stamp = -math.inf
@@ -353,7 +362,7 @@ class IntentionEngine:
         if len(good) != len(frame.tracks):
             frame = TrackFrame(stamp, frame.seq, frame.width, frame.height, tuple(good))
         points = self._remember(frame)
-        out = []
+        seen = []
         for perf in good:
             if perf.name != PERFORMER or perf.status not in _USABLE or perf.since_seen_s > self.fresh_s:
                 continue
@@ -366,20 +375,64 @@ class IntentionEngine:
                     continue
                 robot = self.robots[perf.track_id] = _Robot(self)
             robot.last_seen = stamp
-            out.append(self._step_robot(robot, frame, perf, points))
+            seen.append((robot, perf))
+        self._update_ball_owner(points)
+        out = [self._step_robot(robot, frame, perf, self._points_for(perf.track_id, robot, points))
+               for robot, perf in seen]
         for tid in [tid for tid, r in self.robots.items() if stamp - r.last_seen > self.forget_after_s]:
             del self.robots[tid]
             self.memory.forget(f"{PERFORMER}:{tid}")
             self._whole.discard(tid)
         return out
 
+    def _update_ball_owner(self, points: dict[str, tuple[float, float]]) -> None:
+        """Which performer moves the ball: the one nearest it once it is within ``OWN_BALL_M``
+        (centre to centre, m), kept until another comes that near. None before any has."""
+        ball = points.get(BALL)
+        if ball is None:
+            return
+        near, near_d = None, OWN_BALL_M
+        for tid in self.robots:
+            e = self.memory.get(f"{PERFORMER}:{tid}")
+            if e is not None:
+                d = math.hypot(e.x - ball[0], e.y - ball[1])
+                if d <= near_d:
+                    near, near_d = tid, d
+        if near is not None:
+            self._owner = near
+        elif self._owner not in self.robots:
+            self._owner = None
+
+    def _points_for(self, tid: int, robot: _Robot, points: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+        """The objects as they count for performer ``tid``. The ball's motion is credited to the
+        performer that moves it: while ANOTHER performer owns the ball
+        (:meth:`_update_ball_owner`), this one's ball is held where it was when the other took
+        it (in the observer's odometry frame), so a ball driven toward a goal by one performer
+        is no evidence that another is shooting. With one performer nothing changes."""
+        if self._owner is None or self._owner == tid or BALL not in points:
+            robot.ball_held = None
+            return points
+        if robot.ball_held is None:
+            robot.ball_held = self._odom(points[BALL])
+        held = dict(points)
+        held[BALL] = move_point(robot.ball_held, self._pose)
+        return held
+
     def _reassociate(self, perf: Track, stamp: float) -> _Robot | None:
         """A new performer track where the memory puts a performer the observer lost (out of
         view, or its track dropped and reborn): the same robot, its reliabilities kept, re-keyed
-        to the new track. The gate is the remembered position's 3-sigma circle plus 0.5 m."""
+        to the new track. The gate is the remembered position's 3-sigma circle plus 0.5 m around
+        the new track's bearing ray (its range is not trusted: see below)."""
         new = self.memory.get(f"{PERFORMER}:{perf.track_id}")
         if new is None:
             return None
+        # A new track's bearing is sure, its range is not: a performer coming into view as the
+        # observer turns is cut by the image border, and its track's box (a filter's, lagging
+        # the blob) may not touch the border yet; its width is then not its size (measured: a
+        # performer 1.4 m away ranged at 4.8 m). Gate on the remembered point's distance from
+        # the new bearing's ray from the camera.
+        f = self.mount.forward
+        b = math.atan2(new.y, new.x - f)
         best, best_d = None, math.inf
         for tid, r in self.robots.items():
             if r.last_seen >= stamp:
@@ -387,13 +440,17 @@ class IntentionEngine:
             e = self.memory.get(f"{PERFORMER}:{tid}")
             if e is None or e.seen:
                 continue
-            d = math.hypot(e.x - new.x, e.y - new.y)
+            along = (e.x - f) * math.cos(b) + e.y * math.sin(b)
+            across = abs(-(e.x - f) * math.sin(b) + e.y * math.cos(b))
+            d = across if along > 0.0 else math.hypot(e.x - f, e.y)
             if d <= 3.0 * e.sigma + 0.5 and d < best_d:
                 best, best_d = tid, d
         if best is None:
             return None
         robot = self.robots.pop(best)
         self.memory.forget(f"{PERFORMER}:{best}")
+        if self._owner == best:
+            self._owner = perf.track_id
         if best in self._whole:
             self._whole.add(perf.track_id)
         self.robots[perf.track_id] = robot

@@ -67,10 +67,14 @@ class ReliabilityTracker:
     counts +1 every cycle and walks g up for a module the performer does not pursue (measured:
     ShootBlueGoal1's dithering trials, PassToTeammate2's g climbing to 0.7 on a periodic V).
 
-    ``stall_after``, ``stall_beta``: the stall. After more than ``stall_after`` consecutive
-    updates with a V that did not count as a change, every further one lowers g by
-    ``stall_beta``, unless ``arrived[name]`` (given to :meth:`update`) says the performer is where
-    the module's task is achieved. 0 (the default) turns it off: the paper's rule."""
+    ``stall_after``, ``stall_beta``: the stall. Every update whose mean V over the last
+    ``stall_after`` updates with evidence is not above the mean over the ``stall_after`` before
+    by more than ``eps`` (no net progress over that window) lowers g by ``stall_beta``, unless
+    ``arrived[name]`` (given to :meth:`update`) says the performer is where the module's task is
+    achieved. A performer pursuing a task makes progress until it arrives; one that only stands,
+    or wanders, or went to the ball and stays there, does not, though its V jitters up and down
+    (a V that stands still is the simplest case). 0 (the default) turns it off: the paper's
+    rule."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
                  eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
@@ -94,7 +98,7 @@ class ReliabilityTracker:
         if stall_after < 0 or not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):
             raise ValueError(f"stall_after must be >= 0 and stall_beta within [0, 1], got {stall_after!r}, {stall_beta!r}")
         self.stall_after, self.stall_beta = int(stall_after), float(stall_beta)
-        self._still: dict[str, int] = {n: 0 for n in self.names}
+        self._recent: dict[str, list[float]] = {n: [] for n in self.names}  # the last 2 x stall_after V
         self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
@@ -112,24 +116,23 @@ class ReliabilityTracker:
             # Arrived then and now: the task is achieved; V moving between the states where
             # it is achieved (a learned table's few-percent steps there) is neither progress
             # nor regress.
-            self._still[name] = 0
             return self.g[name]
         self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
         changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
         if v is not None and (not self.hysteresis or prev is None or changed):
             self._v[name], self._at[name] = v, here
-        if v is None or prev is None or changed:
-            self._still[name] = 0
-        elif self.stall_after:
-            # Unchanged: a performer pursuing this task would be making progress, unless it
-            # has arrived.
-            self._still[name] += 1
-            if self._still[name] > self.stall_after and not here:
+        if self.stall_after and v is not None:
+            k, r = self.stall_after, self._recent[name]
+            r.append(v)
+            del r[:-2 * k]
+            if len(r) == 2 * k and not here and (sum(r[k:]) - sum(r[:k])) / k <= self.eps[name]:
+                # No net progress over the window: a performer pursuing this task would be
+                # making some, unless it has arrived.
                 self.g[name] = max(0.0, self.g[name] - self.stall_beta)
         return self.g[name]
 
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}
         self._v = {n: None for n in self.names}
-        self._still = {n: 0 for n in self.names}
+        self._recent = {n: [] for n in self.names}
         self._at = {n: False for n in self.names}

@@ -292,3 +292,59 @@ def test_a_goal_found_late_has_the_performers_path_weighed_for_it(modules):
         assert (eng.robots[1].replayed > 0) is replay
     assert g[True] >= 0.3 > g[False]
     assert IntentionEngine(modules, heading_mode="travel").replay is False  # module heading only
+
+
+@pytest.mark.timeout(20)
+def test_a_performer_coming_back_into_view_is_matched_by_its_bearing_not_its_cut_size(modules):
+    """A performer coming into view as the observer turns back is cut by the image border: its
+    width (so its range) is wrong for a few frames. It is still the robot the memory has on
+    that bearing, reliabilities kept; a track on another bearing is another robot."""
+    for u, same in ((130.0, True), (300.0, False)):
+        eng = IntentionEngine(modules)
+        ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
+        for i in range(30):
+            eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
+        for i in range(30, 40):
+            eng.step(TrackFrame(i / 30.0, i, 320, 240, (ball,)))
+        # A third of the width: three times the range, 2 m and more off where it was.
+        eng.step(TrackFrame(40 / 30.0, 40, 320, 240, (_perf(7, u=u, bottom=150.0, width=13.0), ball)))
+        assert (set(eng.robots) == {7}) is same, (u, set(eng.robots))
+
+
+def test_the_balls_motion_counts_only_for_the_performer_that_moves_it(modules):
+    """With two performers, the one within reach of the ball owns it; the other's objects hold
+    the ball where it was when the first took it (in the observer's odometry frame), so the
+    first performer driving the ball toward a goal is no evidence of a shot by the second.
+    With one performer the ball is the ball."""
+    from inference.intention import _Robot
+    from inference.memory import Displacement
+
+    eng = IntentionEngine(modules)
+    eng.robots = {1: _Robot(eng), 2: _Robot(eng)}
+    eng.memory.observe("performer:1", 1.0, 0.0)
+    eng.memory.observe("performer:2", 2.0, 1.5)
+    eng._update_ball_owner({"ball": (1.25, 0.0)})
+    assert eng._owner == 1
+    assert eng._points_for(1, eng.robots[1], {"ball": (1.25, 0.0)})["ball"] == (1.25, 0.0)
+    assert eng._points_for(2, eng.robots[2], {"ball": (1.25, 0.0)})["ball"] == pytest.approx((1.25, 0.0))
+    # The observer turns a little and performer 1 drives the ball 1 m on: for 2 it stays put.
+    eng._pose = Displacement(0.0, 0.0, 0.2)
+    eng.memory.observe("performer:1", 2.0, -0.3)
+    moved = {"ball": (2.25, -0.3)}
+    eng._update_ball_owner(moved)
+    assert eng._owner == 1 and eng._points_for(1, eng.robots[1], moved) is moved
+    held = eng._points_for(2, eng.robots[2], moved)["ball"]
+    from inference.memory import move_point
+    assert held == pytest.approx(move_point((1.25, 0.0), Displacement(0.0, 0.0, 0.2)))
+    # Performer 2 comes to the ball: it owns it now, and sees it where it is.
+    eng.memory.observe("performer:2", 2.4, -0.4)
+    eng.memory.observe("performer:1", 1.5, 0.5)
+    eng._update_ball_owner(moved)
+    assert eng._owner == 2 and eng._points_for(2, eng.robots[2], moved) is moved
+    assert eng._points_for(1, eng.robots[1], moved)["ball"] == pytest.approx((2.25, -0.3))
+    # One performer: always its own ball.
+    solo = IntentionEngine(modules)
+    solo.robots = {1: _Robot(solo)}
+    solo.memory.observe("performer:1", 3.0, 0.0)
+    solo._update_ball_owner({"ball": (1.0, 0.0)})
+    assert solo._points_for(1, solo.robots[1], {"ball": (1.0, 0.0)})["ball"] == (1.0, 0.0)

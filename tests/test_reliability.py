@@ -129,8 +129,9 @@ def test_plain_band_climbs_on_a_lopsided_cycle_the_hysteresis_does_not():
 
 
 def test_a_stall_costs_g_unless_the_performer_has_arrived():
-    # V rises three times, then stands still: after stall_after unchanged updates g falls by
-    # stall_beta each update, down to 0; with the module "arrived" it keeps its g.
+    # V rises three times, then stands still: once the last stall_after updates' mean is no
+    # higher than the stall_after before, g falls by stall_beta each update, down to 0; with
+    # the module "arrived" it keeps its g.
     stalled = ReliabilityTracker(["A"], beta=0.1, stall_after=2, stall_beta=0.1)
     arrived = ReliabilityTracker(["A"], beta=0.1, stall_after=2, stall_beta=0.1)
     for v in (0.0, 1.0, 2.0, 3.0):
@@ -141,7 +142,7 @@ def test_a_stall_costs_g_unless_the_performer_has_arrived():
     for _ in range(6):
         gs.append(stalled.update({"A": 3.0})["A"])
         arrived.update({"A": 3.0}, {"A": True})
-    assert gs[:2] == [pytest.approx(0.3)] * 2  # within stall_after: unchanged means unchanged
+    assert gs[:2] == [pytest.approx(0.3)] * 2  # the window still holds the rises: progress
     assert gs[2] == pytest.approx(0.2) and gs[-1] == 0.0
     assert arrived.g["A"] == pytest.approx(0.3)
     # No evidence is not a stall: g stays, and the count starts again.
@@ -194,3 +195,28 @@ def test_moving_between_arrival_states_is_neither_progress_nor_regress():
     assert t.g["A"] == pytest.approx(0.3)
     t.update({"A": 0.6}, {"A": False})  # drove away from the goal
     assert t.g["A"] == pytest.approx(0.2)
+
+
+def test_a_jittering_v_without_net_progress_stalls_and_a_jittering_rise_does_not():
+    # A performer standing at the ball (or wandering): V jitters up and down by more than the
+    # dead-band, so the rises and falls balance and the paper's rule leaves g where the
+    # approach put it; the stall takes it down. The same jitter on a rising V (a performer
+    # making progress) costs nothing.
+    import random
+
+    rng = random.Random(3)
+    jitter = [rng.uniform(-0.05, 0.05) for _ in range(60)]
+    flat = ReliabilityTracker(["A"], beta=0.1, eps=0.01, hysteresis=True, stall_after=4, stall_beta=0.1)
+    plain = ReliabilityTracker(["A"], beta=0.1, eps=0.01, hysteresis=True)
+    rising = ReliabilityTracker(["A"], beta=0.1, eps=0.01, hysteresis=True, stall_after=4, stall_beta=0.1)
+    for k in range(8):  # the approach: eight clear rises
+        for t in (flat, plain, rising):
+            t.update({"A": 0.1 * k})
+    assert flat.g["A"] == pytest.approx(0.7) == rising.g["A"]
+    for k, j in enumerate(jitter):
+        flat.update({"A": 0.7 + j})
+        plain.update({"A": 0.7 + j})
+        rising.update({"A": 0.7 + 0.03 * k + j})
+    assert plain.g["A"] >= 0.3  # the paper's rule: jitter balances, g stays up
+    assert flat.g["A"] == 0.0
+    assert rising.g["A"] == 1.0
