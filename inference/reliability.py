@@ -67,14 +67,17 @@ class ReliabilityTracker:
     counts +1 every cycle and walks g up for a module the performer does not pursue (measured:
     ShootBlueGoal1's dithering trials, PassToTeammate2's g climbing to 0.7 on a periodic V).
 
-    ``stall_after``, ``stall_beta``: the stall. Every update whose mean V over the last
-    ``stall_after`` updates with evidence is not above the mean over the ``stall_after`` before
-    by more than ``eps`` (no net progress over that window) lowers g by ``stall_beta``, unless
-    ``arrived[name]`` (given to :meth:`update`) says the performer is where the module's task is
-    achieved. A performer pursuing a task makes progress until it arrives; one that only stands,
-    or wanders, or went to the ball and stays there, does not, though its V jitters up and down
-    (a V that stands still is the simplest case). 0 (the default) turns it off: the paper's
-    rule."""
+    ``stall_after``, ``stall_beta``: the stall. A module makes net progress when its mean V over
+    the last ``stall_after`` updates with evidence is above the mean over the ``stall_after``
+    before by more than ``eps``, and it has not arrived (``arrived[name]``, given to
+    :meth:`update`: the performer is where the module's task is achieved). While NO module
+    makes progress, every update lowers the g of each module that has not arrived by
+    ``stall_beta``. A performer pursuing a task makes progress until it arrives; one that only
+    stands, or wanders, or went to the ball and stays there, makes none, though its V jitters
+    up and down (a V that stands still is the simplest case). Judged over every module, not
+    module by module: a learned dribble toward a goal holds the shot's V nearly flat for
+    seconds (a coarse table) while the go-to-goal's V rises, and the shot must not lose its g
+    for it. 0 (the default) turns it off: the paper's rule."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
                  eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
@@ -99,6 +102,7 @@ class ReliabilityTracker:
             raise ValueError(f"stall_after must be >= 0 and stall_beta within [0, 1], got {stall_after!r}, {stall_beta!r}")
         self.stall_after, self.stall_beta = int(stall_after), float(stall_beta)
         self._recent: dict[str, list[float]] = {n: [] for n in self.names}  # the last 2 x stall_after V
+        self._progress: dict[str, bool] = {n: False for n in self.names}
         self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
@@ -125,14 +129,19 @@ class ReliabilityTracker:
             k, r = self.stall_after, self._recent[name]
             r.append(v)
             del r[:-2 * k]
-            if len(r) == 2 * k and not here and (sum(r[k:]) - sum(r[:k])) / k <= self.eps[name]:
-                # No net progress over the window: a performer pursuing this task would be
-                # making some, unless it has arrived.
+            full = len(r) == 2 * k
+            self._progress[name] = full and (sum(r[k:]) - sum(r[:k])) / k > self.eps[name]
+            if full and not here and not any(self._progress.values()):
+                # No net progress over the window, for this module or any other: a performer
+                # pursuing a task would be making some, unless it has arrived.
                 self.g[name] = max(0.0, self.g[name] - self.stall_beta)
+        elif self.stall_after:
+            self._progress[name] = False  # no evidence: no progress seen
         return self.g[name]
 
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}
         self._v = {n: None for n in self.names}
         self._recent = {n: [] for n in self.names}
+        self._progress = {n: False for n in self.names}
         self._at = {n: False for n in self.names}

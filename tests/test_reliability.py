@@ -220,3 +220,19 @@ def test_a_jittering_v_without_net_progress_stalls_and_a_jittering_rise_does_not
     assert plain.g["A"] >= 0.3  # the paper's rule: jitter balances, g stays up
     assert flat.g["A"] == 0.0
     assert rising.g["A"] == 1.0
+
+
+def test_no_stall_while_any_module_makes_progress():
+    # A dribble toward a goal: the shot's V (S) stays nearly flat, the go-to-goal's (G) rises.
+    # The performer is making progress, so S keeps the g its approach gave it; once G stops
+    # too (and has not arrived), both fall.
+    t = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1)
+    for k in range(6):
+        t.update({"S": 0.1 * k, "G": 0.1 * k})
+    g0 = t.g["S"]
+    for k in range(12):
+        t.update({"S": 0.5, "G": 0.5 + 0.05 * k})
+    assert t.g["S"] == pytest.approx(g0) and t.g["G"] == 1.0
+    for _ in range(12):
+        t.update({"S": 0.5, "G": 1.05})
+    assert t.g["S"] == 0.0 and t.g["G"] < 1.0
