@@ -166,7 +166,8 @@ class _Robot:
         self.estimator = PerformerViewEstimator(engine.mount, engine.intr, engine.field,
                                                 heading_mode=engine.heading_mode)
         self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis,
-                                              stall_after=engine.stall_after, stall_beta=engine.stall_beta)
+                                              stall_after=engine.stall_after, stall_beta=engine.stall_beta,
+                                              related=engine.related)
         self.v_now: dict[str, float | None] = {n: None for n in engine.names}
         self.acc: dict[str, list] = {n: [0.0, 0] for n in engine.names}  # V sum, frames with evidence
         self.next_tick: float | None = None
@@ -280,6 +281,9 @@ class IntentionEngine:
             self.ranges[n] = (max(known) - min(known)) if len(known) > 1 and max(known) > min(known) else 1.0
         self.objects = {n: frozenset(self.specs[n].objects) for n in self.names}
         self.object_order = {n: tuple(self.specs[n].objects) for n in self.names}
+        #: The modules whose progress spares each module the stall: those whose objects are
+        #: among its own (itself, GoToBall for every ball module, GoToBlue for ShootBlue...).
+        self.related = {n: tuple(m for m in self.names if self.objects[m] <= self.objects[n]) for n in self.names}
         if not (math.isfinite(stall_s) and stall_s >= 0.0):
             raise ValueError(f"stall_s must be finite and >= 0, got {stall_s!r}")
         if not (math.isfinite(stall_beta) and 0.0 <= stall_beta <= 1.0):

@@ -70,18 +70,19 @@ class ReliabilityTracker:
     ``stall_after``, ``stall_beta``: the stall. A module makes net progress when its mean V over
     the last ``stall_after`` updates with evidence is above the mean over the ``stall_after``
     before by more than ``eps``, and it has not arrived (``arrived[name]``, given to
-    :meth:`update`: the performer is where the module's task is achieved). While NO module
-    makes progress, every update lowers the g of each module that has not arrived by
-    ``stall_beta``. A performer pursuing a task makes progress until it arrives; one that only
-    stands, or wanders, or went to the ball and stays there, makes none, though its V jitters
-    up and down (a V that stands still is the simplest case). Judged over every module, not
-    module by module: a learned dribble toward a goal holds the shot's V nearly flat for
-    seconds (a coarse table) while the go-to-goal's V rises, and the shot must not lose its g
-    for it. 0 (the default) turns it off: the paper's rule."""
+    :meth:`update`: the performer is where the module's task is achieved). While neither a
+    module nor any of its ``related`` ones (name -> names; None: every module) makes progress,
+    every update lowers its g by ``stall_beta`` unless it has arrived. A performer pursuing a
+    task makes progress until it arrives; one that only stands, or wanders, or went to the ball
+    and stays there, makes none, though its V jitters up and down (a V that stands still is the
+    simplest case). Progress on a part of the task counts for the whole: a learned dribble
+    toward a goal holds the shot's V nearly flat for seconds (a coarse table) while the
+    go-to-goal's V rises, and the shot must not lose its g for it. 0 (the default) turns it
+    off: the paper's rule."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
                  eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
-                 stall_after: int = 0, stall_beta: float = 0.0):
+                 stall_after: int = 0, stall_beta: float = 0.0, related: Mapping[str, Iterable[str]] | None = None):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be within [0, 1], got {beta!r}")
         self.names = tuple(names)
@@ -103,6 +104,7 @@ class ReliabilityTracker:
         self.stall_after, self.stall_beta = int(stall_after), float(stall_beta)
         self._recent: dict[str, list[float]] = {n: [] for n in self.names}  # the last 2 x stall_after V
         self._progress: dict[str, bool] = {n: False for n in self.names}
+        self.related = {n: tuple(related[n]) for n in self.names} if related is not None else None
         self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
@@ -131,13 +133,16 @@ class ReliabilityTracker:
             del r[:-2 * k]
             full = len(r) == 2 * k
             self._progress[name] = full and (sum(r[k:]) - sum(r[:k])) / k > self.eps[name]
-            if full and not here and not any(self._progress.values()):
+            if full and not here and not any(self._progress[m] for m in self._related(name)):
                 # No net progress over the window, for this module or any other: a performer
                 # pursuing a task would be making some, unless it has arrived.
                 self.g[name] = max(0.0, self.g[name] - self.stall_beta)
         elif self.stall_after:
             self._progress[name] = False  # no evidence: no progress seen
         return self.g[name]
+
+    def _related(self, name: str):
+        return self.names if self.related is None else self.related[name]
 
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}

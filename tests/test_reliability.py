@@ -222,11 +222,13 @@ def test_a_jittering_v_without_net_progress_stalls_and_a_jittering_rise_does_not
     assert rising.g["A"] == 1.0
 
 
-def test_no_stall_while_any_module_makes_progress():
-    # A dribble toward a goal: the shot's V (S) stays nearly flat, the go-to-goal's (G) rises.
-    # The performer is making progress, so S keeps the g its approach gave it; once G stops
-    # too (and has not arrived), both fall.
-    t = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1)
+def test_no_stall_while_a_part_of_the_task_makes_progress():
+    # A dribble toward a goal: the shot's V (S) stays nearly flat, the go-to-goal's (G, whose
+    # objects are among the shot's) rises. The performer is making progress on the shot, so S
+    # keeps the g its approach gave it; once G stops too (and has not arrived), both fall. The
+    # other way round, S's progress does not spare G.
+    t = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
+                           related={"S": ("S", "G"), "G": ("G",)})
     for k in range(6):
         t.update({"S": 0.1 * k, "G": 0.1 * k})
     g0 = t.g["S"]
@@ -236,3 +238,11 @@ def test_no_stall_while_any_module_makes_progress():
     for _ in range(12):
         t.update({"S": 0.5, "G": 1.05})
     assert t.g["S"] == 0.0 and t.g["G"] < 1.0
+    u = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
+                           related={"S": ("S", "G"), "G": ("G",)})
+    for k in range(6):
+        u.update({"S": 0.1 * k, "G": 0.1 * k})
+    g_g = u.g["G"]
+    for k in range(12):
+        u.update({"S": 0.5 + 0.05 * k, "G": 0.5})
+    assert u.g["S"] == 1.0 and u.g["G"] < g_g
