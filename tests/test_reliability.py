@@ -227,10 +227,14 @@ def test_no_stall_while_a_part_of_the_task_makes_progress():
     # objects are among the shot's) rises. The performer is making progress on the shot, so S
     # keeps the g its approach gave it; once G stops too (and has not arrived), both fall. The
     # other way round, S's progress does not spare G.
-    t = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
-                           related={"S": ("S", "G"), "G": ("G",)})
-    for k in range(6):
-        t.update({"S": 0.1 * k, "G": 0.1 * k})
+    def approached():
+        t = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
+                               related={"S": ("S", "G"), "G": ("G",)})
+        for k in range(6):
+            t.update({"S": 0.1 * k, "G": 0.1 * k})
+        return t
+
+    t = approached()
     g0 = t.g["S"]
     for k in range(12):
         t.update({"S": 0.5, "G": 0.5 + 0.05 * k})
@@ -238,10 +242,7 @@ def test_no_stall_while_a_part_of_the_task_makes_progress():
     for _ in range(12):
         t.update({"S": 0.5, "G": 1.05})
     assert t.g["S"] == 0.0 and t.g["G"] < 1.0
-    u = ReliabilityTracker(["S", "G"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
-                           related={"S": ("S", "G"), "G": ("G",)})
-    for k in range(6):
-        u.update({"S": 0.1 * k, "G": 0.1 * k})
+    u = approached()
     g_g = u.g["G"]
     for k in range(12):
         u.update({"S": 0.5 + 0.05 * k, "G": 0.5})
