@@ -70,17 +70,17 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
 #: Parameters of :func:`intention_probabilities` (see there), chosen by the Brier score over
 #: the modules and "none" on the procedural families (geometric, seeds 1-2, 20 demonstrations of
 #: each of the seven modules and of "none": the tuning set; the answer at the end of each), with
-#: the engine as it is (each module read under its own heading, late evidence): over gain 0.5-5,
-#: offset 0-0.6, bonus 0.5-3.5 and "none" bias 0-3 the best was 1 / 0.1 / 2.5 / 1.5, Brier 0.486
-#: (0.524 with the earlier 4 / 0.2 / 2.0 / 0, which left an unknown answer 0.23 confident and
-#: right 0.39 of the time, and a named one 0.95 confident and right 0.67). Every bin of 30 or
-#: more answers of the tuning set lies within 0.05 of the diagonal with them; docs/results.md
-#: has the diagram on the seeds that took no part. The small gain says the reliabilities at the
-#: end carry little more than which module was named.
-PROB_GAIN = 1.0
-PROB_OFFSET = 0.1
+#: the engine as it is (each module read under its own heading, late evidence, the stall on net
+#: progress): over gain 0.5-2, offset 0-0.6, bonus 1.5-3.5 and "none" bias 0-3 the best was
+#: 1.5 / 0 / 2.5 / 2.0, Brier 0.430 on the tuning set (0.435 with the earlier 1 / 0.1 / 2.5 /
+#: 1.5, fitted on the engine before the stall on net progress, which left an unknown answer
+#: 0.41 confident and right 0.59 of the time on the seeds that took no part). docs/results.md
+#: has the diagram on those seeds. The small gain says the reliabilities at the end carry
+#: little more than which module was named.
+PROB_GAIN = 1.5
+PROB_OFFSET = 0.0
 PROB_NAMED_BONUS = 2.5
-PROB_NONE_BIAS = 1.5
+PROB_NONE_BIAS = 2.0
 
 
 def intention_probabilities(g: Mapping[str, float], n_variables: Mapping[str, int], selection: Selection,
