@@ -40,11 +40,13 @@ performer-coloured track id each):
    median first correct 2.47 -> 2.17 s plain and 2.50 -> 2.17 s with noise x2 and 10 % drops;
    successes 310 of 320 over the four rows and both conditions, 311 without). A module whose
    objects the observer did not see during a whole period gets no evidence (g unchanged). A
-   STALL costs g: a module whose mean V over the last ``stall_s`` (2 s) of periods with evidence
-   is no higher than over the ``stall_s`` before (no net progress), while its accepted value
-   state is not one of its arrival states (:func:`arrival_states`, read from its learned
-   transition counts), loses ``stall_beta`` (0.1) that period (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a
-   task makes progress until it arrives, so a shot's g no longer keeps the rises the approach to
+   STALL costs g: while neither a module nor a part of its task (a module whose objects are
+   among its own: ``related``) raised its mean V over the last ``stall_s`` (2 s) of periods with
+   evidence above its mean over the ``stall_s`` before (no net progress), and its accepted
+   value state is not one of its arrival states (:func:`arrival_states`, read from its learned
+   transition counts), it loses ``stall_beta`` (0.1) a period
+   (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a task makes
+   progress until it arrives, so a shot's g no longer keeps the rises the approach to
    the ball gave it when the performer only went to the ball (docs/method.md has the figures).
    ``value_mode="discrete"`` is the frame-by-frame rule on the debounced value state;
 4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support

@@ -69,10 +69,11 @@ class ReliabilityTracker:
 
     ``stall_after``, ``stall_beta``: the stall. A module makes net progress when its mean V over
     the last ``stall_after`` updates with evidence is above the mean over the ``stall_after``
-    before by more than ``eps``, and it has not arrived (``arrived[name]``, given to
-    :meth:`update`: the performer is where the module's task is achieved). While neither a
-    module nor any of its ``related`` ones (name -> names; None: every module) makes progress,
-    every update lowers its g by ``stall_beta`` unless it has arrived. A performer pursuing a
+    before by more than ``eps`` (an arrived module's too: a shot "arrives" with the ball at the
+    feet and lined up, and goes on from there). While neither a module nor any of its
+    ``related`` ones (name -> names; None: every module) makes progress, every update lowers its
+    g by ``stall_beta`` unless ``arrived[name]`` (given to :meth:`update`) says the performer is
+    where the module's task is achieved. A performer pursuing a
     task makes progress until it arrives; one that only stands, or wanders, or went to the ball
     and stays there, makes none, though its V jitters up and down (a V that stands still is the
     simplest case). Progress on a part of the task counts for the whole: a learned dribble
@@ -134,8 +135,8 @@ class ReliabilityTracker:
             full = len(r) == 2 * k
             self._progress[name] = full and (sum(r[k:]) - sum(r[:k])) / k > self.eps[name]
             if full and not here and not any(self._progress[m] for m in self._related(name)):
-                # No net progress over the window, for this module or any other: a performer
-                # pursuing a task would be making some, unless it has arrived.
+                # No net progress over the window, for this module or a part of its task: a
+                # performer pursuing it would be making some, unless it has arrived.
                 self.g[name] = max(0.0, self.g[name] - self.stall_beta)
         elif self.stall_after:
             self._progress[name] = False  # no evidence: no progress seen
