@@ -66,25 +66,47 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None, record: s
     return bus
 
 
+#: BLF numbers a frame's channel in an unsigned 16-bit field
+_BLF_MAX_CHANNEL = 0xFFFF
+
+
 class FrameRecorder(can.Listener):
     """Writes frames to a python-can log file (format by extension), thread-safely.
 
     Both the send path and the receive path of :class:`RecordingBus` feed it, from different
-    threads, and python-can's writers are not thread-safe on their own."""
+    threads, and python-can's writers are not thread-safe on their own. A frame the writer cannot
+    take is a counted drop (``write_errors``), never an exception into the bus that carried it: a
+    recording must not stop a robot. BLF numbers channels (``can0`` -> 0) in 16 bits; a frame
+    whose channel name ends in a larger number is written on the writer's default channel."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = can.Logger(str(self.path))
+        self._blf = self.path.suffix.lower() == ".blf"
         self._lock = threading.Lock()
         self._stopped = False
         self.frames = 0
+        self.write_errors = 0
 
     def on_message_received(self, msg: can.Message) -> None:
+        if self._blf:
+            number = can.util.channel2int(msg.channel)
+            if number is not None and not 0 <= number <= _BLF_MAX_CHANNEL:
+                msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                  is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                  is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
+                                  is_fd=msg.is_fd, is_rx=msg.is_rx, channel=None)
         with self._lock:
             if self._stopped:
                 return
-            self._writer.on_message_received(msg)
+            try:
+                self._writer.on_message_received(msg)
+            except Exception as exc:  # struct.error, OSError (disk full), ...
+                self.write_errors += 1
+                if self.write_errors == 1:
+                    log.warning("recording %s: cannot write a frame (%s); counting the drops", self.path, exc)
+                return
             self.frames += 1
 
     def stop(self) -> None:

@@ -453,7 +453,11 @@ class Daemon:
         from intentbot.motor_settings import check_motor_settings
 
         self.motor_settings = check_motor_settings(cfg, bus, self.health)  # before the driver reads the bus
-        self.motors = ODriveWheelMotors.from_config(cfg, bus, on_fault=self._on_motor_fault)
+        # In the simulation the driver keeps the simulated firmware's time (the world's clock): a
+        # simulation that falls behind real time (a loaded machine) is slower firmware, not nodes
+        # gone missing. A driver hang still stops the wheels: the world's clock runs on without it.
+        clock = self.sim.runner.clock if self.opt.sim else None
+        self.motors = ODriveWheelMotors.from_config(cfg, bus, on_fault=self._on_motor_fault, clock=clock)
 
     def _configure_role(self) -> None:
         """The role hook: ``defender`` gets a :class:`intentbot.roles.defender.DefenderRole` fed by

@@ -84,6 +84,20 @@ def test_heartbeat_lost_stops_and_rearms_when_back(make_daemon):
 
 
 @pytest.mark.timeout(30)
+def test_a_simulation_slower_than_real_time_is_not_a_lost_heartbeat(make_daemon):
+    # A loaded machine runs the world behind real time; the simulated nodes' heartbeats come on
+    # the world's clock (0.1 simulated s apart, 0.4 wall s at a quarter of real time). The driver
+    # judges them on that clock: the base arms and stays up, with no fault.
+    d = make_daemon(realtime_factor=0.25)
+    assert d.lifecycle.state is State.ACTIVE and d.motors.armed, d.base_fault
+    t0 = d.sim.world.time
+    time.sleep(2.0)
+    assert 0.2 < d.sim.world.time - t0 < 1.0  # the world did run slow
+    assert d.base_fault is None and d.motors.fault is None and d.motors.counters["faults"] == 0
+    assert d.health.state("base") is Health.OK
+
+
+@pytest.mark.timeout(30)
 def test_bus_off_safe_stop_back_off_and_recovery(make_daemon):
     flaky = {}
 

@@ -262,6 +262,19 @@ def test_arm_without_nodes_raises(can_channel):
         bus.shutdown()
 
 
+def test_arm_on_a_clock_that_stands_still_gives_up_in_wall_time(can_channel):
+    # the driver's clock is a simulation's that stopped stepping: arm() must not wait forever
+    bus = can.Bus(channel=can_channel, interface="virtual")
+    try:
+        with ODriveWheelMotors(bus, [5], clock=ManualClock()) as drv:
+            t0 = time.monotonic()
+            with pytest.raises(ArmError, match="clock stood still"):
+                drv.arm(timeout=0.2)
+            assert time.monotonic() - t0 < 2.0 and not drv.armed
+    finally:
+        bus.shutdown()
+
+
 def test_setpoints_reach_the_nodes_and_encoders_come_back(manual):
     r = manual(directions=[1, -1, 1])
     drv, nodes = r.drv, r.nodes
@@ -522,6 +535,41 @@ def test_recording_round_trip_and_replay(tmp_path, can_channel, monkeypatch, suf
         listener.shutdown()
         peer.shutdown()
     assert sorted(map(key, replayed)) == sorted(map(key, sent + received))
+
+
+def test_blf_recording_takes_a_channel_whose_number_is_beyond_16_bits(tmp_path, can_channel):
+    # BLF numbers channels from the name's trailing digits in 16 bits; a virtual bus named
+    # "...-684173" used to raise struct.error out of recv(), into the driver's receive thread
+    channel = can_channel + "-684173"
+    path = tmp_path / "drive.blf"
+    peer = can.Bus(channel=channel, interface="virtual")
+    bus = open_bus("virtual", channel, record=path)
+    try:
+        bus.send(p.encode_set_input_vel(1, 1.5))
+        peer.send(p.encode_heartbeat(1, 0, 8))
+        assert bus.recv(timeout=1.0) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+    assert bus.recorder.write_errors == 0
+    assert sorted(m.arbitration_id for m in can.LogReader(str(path))) == [0x021, 0x02D]
+
+
+def test_a_recording_that_cannot_write_counts_the_drop_and_the_bus_goes_on(tmp_path, can_channel):
+    path = tmp_path / "drive.log"
+    peer = can.Bus(channel=can_channel, interface="virtual")
+    bus = open_bus("virtual", can_channel, record=path)
+    try:
+        bus.recorder._writer.file.close()  # the file went away under the writer (a full or pulled disk)
+        bus.send(p.encode_set_input_vel(1, 1.5))
+        peer.send(p.encode_heartbeat(1, 0, 8))
+        got = bus.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x021
+        assert peer.recv(timeout=1.0).arbitration_id == 0x02D  # the send went out all the same
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+    assert bus.recorder.write_errors == 2 and bus.recorder.frames == 0
 
 
 def test_udp_multicast_refused_outside_a_private_namespace():

@@ -26,7 +26,9 @@ nodes keep their watchdog fed, at zero) until :meth:`ODriveWheelMotors.arm` is c
 fault is logged, counted, recorded in :attr:`~ODriveWheelMotors.fault_events` (what
 :mod:`drivers.odrive.faults` decides on) and the first one passed to ``on_fault(node_id, reason)``.
 
-Units: wheel velocities in rev/s, positions in rev, times in s on ``clock``. A wheel's sign
+Units: wheel velocities in rev/s, positions in rev, times in s on ``clock``: the monotonic clock
+on hardware; in an in-process simulation the world's clock, the one the simulated nodes' firmware
+runs on, so a simulation slower than real time is not read as missing heartbeats. A wheel's sign
 (``directions``) maps the kinematic drive direction to the motor's positive direction.
 """
 from __future__ import annotations
@@ -206,6 +208,9 @@ class ODriveWheelMotors:
             self.disarm()
             raise ArmError(f"cannot send the arming frames: {exc}") from exc
         deadline = t_req + timeout
+        # A clock that stops (a simulation that stopped stepping) must not hold arm() forever:
+        # give up once it has not advanced for ``timeout`` wall seconds.
+        last_now, last_moved = t_req, time.monotonic()
         while True:
             pending, refused = [], []
             with self._lock:
@@ -225,7 +230,13 @@ class ODriveWheelMotors:
                     # the caller's first setpoint is due within the timeout from now, not from the request
                     self._setpoint_stamp, self._expired = self.clock.now(), False
                     break
-            if refused or self.clock.now() > deadline:
+            now = self.clock.now()
+            if now != last_now:
+                last_now, last_moved = now, time.monotonic()
+            elif time.monotonic() - last_moved > timeout:
+                self.disarm()
+                raise ArmError(f"the driver's clock stood still for {timeout:.2f} s while arming")
+            if refused or now > deadline:
                 self.disarm()
                 why = "; ".join(self._describe(s) for s in (refused or pending)) or f"fault {self._fault}"
                 raise ArmError(f"ODrive node(s) did not confirm closed loop within {timeout:.2f} s: {why}")
