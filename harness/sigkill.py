@@ -8,7 +8,8 @@ config, :func:`robot_config`, whose CAN is the same multicast group), drives the
 over zenoh until every wheel turns, SIGKILLs the daemon, and listens on the bus: the nodes'
 encoder estimates (every 10 ms) and heartbeats (every 100 ms) say when every wheel's velocity is
 zero and every axis IDLE. It prints one JSON line: seconds from the kill to those moments
-(``time.monotonic`` of the probe, which sent the kill), and the last host frame seen after the kill.
+(``time.monotonic`` of the probe, which sent the kill), from the last setpoint seen on the bus to
+the wheels at zero (what the watchdog counts), and the last host frame seen after the kill.
 
 ``python -m harness.sigkill --group 239.74.163.21 --config robot.toml --port 7501 [--record F.mcap]``
 """
@@ -107,6 +108,7 @@ def main(argv=None) -> int:
         vel: dict[int, float] = {}
         state: dict[int, int] = {}
         turning_since = None
+        last_feed = None  # when the last Set_Input_Vel went by (monotonic s)
         with zenoh_net.open_session(connect=[f"tcp/127.0.0.1:{args.port}"]) as z:
             twist = zenoh_net.Publisher(z, started["robot_id"], "cmd/twist")
             next_cmd = 0.0
@@ -120,7 +122,9 @@ def main(argv=None) -> int:
                 if m is None:
                     continue
                 node, cmd = m.arbitration_id >> 5, m.arbitration_id & 0x1F
-                if cmd == p.Cmd.GET_ENCODER_ESTIMATES and not m.is_remote_frame and len(m.data) == 8:
+                if cmd == p.Cmd.SET_INPUT_VEL:  # the daemon's setpoint: it feeds the node's watchdog
+                    last_feed = time.monotonic()
+                elif cmd == p.Cmd.GET_ENCODER_ESTIMATES and not m.is_remote_frame and len(m.data) == 8:
                     vel[node] = p.decode_telemetry(m).vel_rev_s
                 elif cmd == p.Cmd.HEARTBEAT and len(m.data) == 8:
                     state[node] = p.decode_telemetry(m).axis_state
@@ -158,6 +162,8 @@ def main(argv=None) -> int:
                         first_idle[node] = now
                 else:  # a host -> node frame still in flight
                     last_host = now
+                    if cmd == p.Cmd.SET_INPUT_VEL:
+                        last_feed = now
         proc.wait(5)
         out.update({
             "ok": len(first_idle) == len(nodes),
@@ -166,6 +172,9 @@ def main(argv=None) -> int:
             "kill_to_zero_by_node_s": {str(n): round(t - t_kill, 4) for n, t in last_nonzero.items()},
             "kill_to_all_idle_s": (max(first_idle.values()) - t_kill) if len(first_idle) == len(nodes) else None,
             "last_host_frame_after_kill_s": None if last_host is None else last_host - t_kill,
+            # the watchdog counts from the last setpoint the nodes got, which a loaded daemon may
+            # have sent a little before the kill
+            "last_feed_to_all_zero_s": None if last_feed is None else max(last_nonzero.values()) - last_feed,
             "kill_wall": kill_wall,
         })
         return 0 if out["ok"] else 1

@@ -33,7 +33,9 @@ def test_sigkill_while_driving_the_nodes_watchdog_stops_the_wheels(tmp_path):
     # the firmware's behaviour: disarmed after the watchdog timeout, seen within one heartbeat
     assert out["kill_to_all_idle_s"] <= WATCHDOG_S + HEARTBEAT_S + 0.1, out  # 0.1 s: scheduling on 2 loaded cores
     assert out["kill_to_all_zero_s"] <= WATCHDOG_S + HEARTBEAT_S + 0.1, out
-    assert out["kill_to_all_zero_s"] >= WATCHDOG_S - 0.05, out  # it was the watchdog, not a stop command
+    # it was the watchdog, not a stop command: zero a watchdog timeout after the last setpoint
+    # (0.02 s: the encoder estimates come every 10 ms)
+    assert out["last_feed_to_all_zero_s"] >= WATCHDOG_S - 0.02, out
     assert sim_res.returncode == 0, sim_res.stderr[-2000:]
     sim = json.loads(sim_res.stdout.strip().splitlines()[-1])
     assert all(n["velocity"] == 0.0 and n["axis_state"] == 1 for n in sim["nodes"].values()), sim["nodes"]
@@ -46,6 +48,7 @@ def test_sigkill_while_driving_the_nodes_watchdog_stops_the_wheels(tmp_path):
     assert lost_s <= 1.0, lost_s
     keys = {m.key.split("/", 2)[2] for m in msgs}
     assert {"base/state", "health", "cmd/twist"} <= keys, keys
-    print(f"\nSIGKILL -> all wheels at zero {out['kill_to_all_zero_s']:.3f} s, all axes IDLE (heartbeat) "
+    print(f"\nSIGKILL -> all wheels at zero {out['kill_to_all_zero_s']:.3f} s "
+          f"({out['last_feed_to_all_zero_s']:.3f} s after the last setpoint), all axes IDLE (heartbeat) "
           f"{out['kill_to_all_idle_s']:.3f} s (watchdog {WATCHDOG_S} s + heartbeat {HEARTBEAT_S} s); "
           f"recording lost {lost_s:.3f} s")
