@@ -25,6 +25,7 @@ from typing import Mapping
 import cv2
 import numpy as np
 
+from perception.crowd import RobotSize, cut_columns, wide_enough_for_several
 from robot.config import ColorSection
 from robot.observation import Detection, DetectionFrame, Visibility
 
@@ -77,14 +78,39 @@ def class_mask(hsv: np.ndarray, color: ColorSection) -> np.ndarray:
     return mask
 
 
-def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: int = 1) -> list[Blob]:
+def blobs_of_mask(mask: np.ndarray, offset: tuple[int, int] = (0, 0), min_area: int = 1,
+                  size: RobotSize | None = None, max_pieces: int = 1, image_shape: tuple[int, int] | None = None) -> list[Blob]:
     """8-connected components of a uint8 mask with at least ``min_area`` px, shifted by
-    ``offset`` = (column, row) of the mask's top-left pixel in the full image."""
-    n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, CCL_ALGORITHM)
+    ``offset`` = (column, row) of the mask's top-left pixel in the full image.
+
+    With ``size`` (how one robot looks in this image) and ``max_pieces`` > 1, a component as wide
+    as several robots side by side is returned as one blob per robot
+    (:func:`perception.crowd.cut_columns`), unless it touches the border of the image of
+    ``image_shape`` = (rows, columns)."""
+    n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, CCL_ALGORITHM)
     ox, oy = offset
     keep = np.flatnonzero(stats[1:n, cv2.CC_STAT_AREA] >= min_area) + 1  # speckle never reaches Python
-    return [Blob(left + ox, top + oy, w, h, area, cu + ox, cv + oy)
-            for (left, top, w, h, area), (cu, cv) in zip(stats[keep].tolist(), centroids[keep].tolist())]
+    out = []
+    for k, (left, top, w, h, area), (cu, cv) in zip(keep.tolist(), stats[keep].tolist(), centroids[keep].tolist()):
+        blob = Blob(left + ox, top + oy, w, h, area, cu + ox, cv + oy)
+        if size is not None and max_pieces > 1 and image_shape is not None \
+                and visibility_of_bbox(blob.left, blob.top, w, h, image_shape[1], image_shape[0]) is Visibility.FULL \
+                and wide_enough_for_several(size, blob.left, blob.top, w, h):
+            component = labels[top:top + h, left:left + w] == k
+            cuts = cut_columns(component, blob.left, blob.top, size, max_pieces)
+            if len(cuts) > 1:
+                out.extend(_piece(component[:, a:b], blob.left + a, blob.top) for a, b in cuts)
+                continue
+        out.append(blob)
+    return out
+
+
+def _piece(component: np.ndarray, left: int, top: int) -> Blob:
+    """The blob of the pixels of a bool mask whose top-left pixel is at (``left``, ``top``)."""
+    rows, cols = np.nonzero(component)
+    r0, r1, c0, c1 = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+    return Blob(left + c0, top + r0, c1 - c0 + 1, r1 - r0 + 1, int(rows.size),
+                left + float(cols.mean()), top + float(rows.mean()))
 
 
 def _blob_order(b: Blob) -> tuple[int, int, int]:
@@ -173,11 +199,14 @@ class ColorDetector:
         self._kernel = (cv2.getStructuringElement(cv2.MORPH_RECT, (open_kernel_px, open_kernel_px))
                         if open_kernel_px > 1 else None)
 
-    def detect(self, image_bgr: np.ndarray, stamp: float, seq: int) -> DetectionFrame:
+    def detect(self, image_bgr: np.ndarray, stamp: float, seq: int, robot_size: RobotSize | None = None) -> DetectionFrame:
         """All detections in one BGR uint8 (H, W, 3) image taken at ``stamp`` s, frame ``seq``.
 
         Per class at most ``max_count`` blobs (the largest) with at least ``min_area_px`` px, in
         decreasing area. Raises :class:`DetectionInputError` for an image of the wrong kind.
+        ``robot_size``: how one robot looks in this image; with it, a blob of a class that may be
+        seen more than once (``max_count`` > 1) as wide as several robots side by side becomes
+        one blob per robot (:mod:`perception.crowd`).
 
         Inside each region of interest the hue histogram of the loosely admitted pixels names the
         classes that can be there (a class's pixels have a hue in its box and pass the loose
@@ -205,7 +234,9 @@ class ColorDetector:
                 bx, by, bw, bh = cv2.boundingRect(mask)
                 if bw == 0:  # hue matched, saturation or value did not
                     continue
-                blobs = blobs_of_mask(mask[by:by + bh, bx:bx + bw], (x + bx, y + by), self.colors[name].min_area_px)
+                colour = self.colors[name]
+                blobs = blobs_of_mask(mask[by:by + bh, bx:bx + bw], (x + bx, y + by), colour.min_area_px,
+                                      robot_size, colour.max_count, (h, w))
                 if blobs:
                     found.setdefault(name, []).extend(blobs)
         detections = []

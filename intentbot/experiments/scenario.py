@@ -765,7 +765,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     from inference.baseline import TransitionBaseline
     from inference.intention import IntentionEngine
     from intentbot.experiments.performers import make_performer_controller
-    from perception.pipeline import Perception
+    from perception.pipeline import Perception, robot_size_of
     from robot.config import load_config
     from robot.kinematics import Twist
     from sim_backend.geometric_camera import measure
@@ -782,7 +782,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     np_rng = np.random.default_rng(seed)
     drops = scenario.drop_rate if drop_rate is None else drop_rate
     perception = Perception(cfg.perception.colors, intr, noise_px=scenario.detection_px * noise_scale,
-                            drop_rate=drops, rng=np_rng)
+                            drop_rate=drops, rng=np_rng, robot_size=robot_size_of(cfg))
     engine = IntentionEngine(modules, beta=cfg.inference.beta, mount=mount, intr=intr,
                              memory_s=cfg.inference.memory_s, stall_s=cfg.inference.stall_s,
                              heading_mode=cfg.inference.heading)
