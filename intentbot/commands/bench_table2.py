@@ -111,15 +111,16 @@ def artifact_record(artifact: str = "") -> dict:
 
 def run_experiment(rows: list[tuple[str, str]], trials: int, seed: int, out: Path, camera: str = "geometric",
                    noise_scale: float = 1.0, drop_rate: float | None = None, workers: int = 2, artifact: str = "",
-                   progress: bool = True) -> dict:
-    """Run ``trials`` trials of every (label, scenario path) row; write and return results."""
+                   progress: bool = True, bar: str = "trials") -> dict:
+    """Run ``trials`` trials of every (label, scenario path) row; write and return results.
+    ``bar``: the progress bar's label."""
     from intentbot.experiments.scenario import PAPER_TABLE2, load_scenario
 
     scenarios = {label: load_scenario(path) for label, path in rows}  # validate every file first
     jobs = [(str(path), label, seed + i, camera, noise_scale, drop_rate, i == 0, artifact)
             for label, path in rows for i in range(trials)]
     results: dict[str, list] = {label: [] for label, _ in rows}
-    for label, r in run_jobs(jobs, workers, progress, "table2"):
+    for label, r in run_jobs(jobs, workers, progress, bar):
         results[label].append(r)
     out.mkdir(parents=True, exist_ok=True)
     # the figures mean nothing without the modules they used
@@ -240,7 +241,7 @@ def _run_table2(args) -> int:
     _check(args)
     rows = [(label, str(SCENARIO_DIR / f"{stem}.toml")) for label, stem in TABLE2_ROWS]
     doc = run_experiment(rows, args.trials, args.seed, args.out, args.camera, args.noise_scale, args.drop_rate,
-                         args.workers, args.artifact, not args.no_progress)
+                         args.workers, args.artifact, not args.no_progress, bar="table2")
     _print(doc)
     print(f"wrote {args.out / 'results.json'}, {args.out / 'table2.md'}")
     return 0
@@ -252,7 +253,7 @@ def _run_scenarios(args) -> int:
     _check(args)
     rows = [(load_scenario(f).name, str(f)) for f in args.files]
     doc = run_experiment(rows, args.trials, args.seed, args.out, args.camera, args.noise_scale, args.drop_rate,
-                         args.workers, args.artifact, not args.no_progress)
+                         args.workers, args.artifact, not args.no_progress, bar="scenario")
     _print(doc)
     print(f"wrote {args.out / 'results.json'}, {args.out / 'table2.md'}")
     return 0
