@@ -45,7 +45,7 @@ import math
 from dataclasses import dataclass
 
 from inference.view import ObjectView, SelfView, azimuth_of_column
-from robot.camera_model import CameraMount, Intrinsics, floor_row
+from robot.camera_model import CameraMount, Intrinsics, floor_centre_of, floor_row, width_on_floor
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec
 from robot.observation import Track, TrackFrame, TrackStatus, Visibility
 
@@ -180,6 +180,56 @@ def observer_point(t: Track, name: str, field: FieldSpec, intr: Intrinsics, moun
     u = _unhidden_column(t, performer) if (performer is not None and name in (YELLOW_GOAL, BLUE_GOAL)) else t.u
     b = azimuth_of_column(u, intr)
     return mount.forward + z * math.cos(b), z * math.sin(b)
+
+
+#: Objects that may stand in front of a performer and hide part of it (not the goals: a
+#: performer stands in front of a goal, not behind one).
+OCCLUDERS = (BALL, TEAMMATE1, TEAMMATE2, PERFORMER)
+
+
+#: A performer's box narrower than this share of a whole body's width on its lowest row was cut
+#: by what hides it. A whole robot measures 1.03-1.12 of that width in the rendered camera
+#: (``tests/test_crowd.py``); the geometric camera keeps a hidden body's whole box.
+CUT_WIDTH = 0.9
+
+
+def hidden_side(perf: Track, others) -> int:
+    """Which side of ``perf``'s image box a NEARER object hides (its box meets the performer's,
+    within 2 px, on overlapping rows, and its lowest row is at least as low: it stands nearer on
+    the floor): +1 the right, -1 the left, 0 none. ``others``: the frame's other tracks."""
+    left, right = perf.u - perf.width / 2.0, perf.u + perf.width / 2.0
+    top, bottom = perf.bottom - perf.height, perf.bottom
+    for o in others:
+        if o is perf or o.name not in OCCLUDERS or o.status not in _USABLE or o.since_seen_s > 0.0:
+            continue
+        ol, orr = o.u - o.width / 2.0, o.u + o.width / 2.0
+        if ol > right + 2.0 or orr < left - 2.0 or o.bottom - o.height > bottom or o.bottom < top:
+            continue
+        if o.bottom + 0.5 < perf.bottom:
+            continue  # farther: the performer hides it, not the other way round
+        return 1 if o.u > perf.u else -1
+    return 0
+
+
+def hidden_performer_point(perf: Track, side: int, field: FieldSpec, intr: Intrinsics,
+                           mount: CameraMount) -> tuple[float, float] | None:
+    """Floor position (m, observer frame) of a performer partly hidden on ``side`` (+1 right, -1
+    left of its image box) by a nearer object, when that cut its width: narrower than
+    :data:`CUT_WIDTH` of a whole body standing on its lowest row. It is then ranged by that row
+    on the floor (the camera's mount; the body's radius behind the near contact), and its column
+    is that of a whole body's width from its edge that is not hidden. None when the width is not
+    cut (a box that still spans the body: its width ranges it better) or the row is at or above
+    the horizon."""
+    c = floor_centre_of(perf.u, perf.bottom, field.robot_radius, mount, intr)
+    if c is None:
+        return None
+    w = width_on_floor(c[0], c[1], field.robot_radius, mount, intr)
+    if w is None or perf.width >= CUT_WIDTH * w:
+        return None
+    u = (perf.u - perf.width / 2.0 + w / 2.0) if side > 0 else (perf.u + perf.width / 2.0 - w / 2.0)
+    r = math.hypot(c[0] - mount.forward, c[1])
+    b = azimuth_of_column(u, intr)
+    return mount.forward + r * math.cos(b), r * math.sin(b)
 
 
 def point_direction(dx: float, dy: float) -> float:

@@ -70,7 +70,8 @@ import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-from inference.estimation import _EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best, observer_point
+from inference.estimation import (_EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best,
+                                  hidden_performer_point, hidden_side, observer_point)
 from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
@@ -316,6 +317,7 @@ class IntentionEngine:
         self.max_sigma_m = float(max_sigma_m)
         self.memory = ObjectMemory(self.memory_s, growth=MEMORY_GROWTH, default_growth=0.5)
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
+        self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden by a nearer object
         self.max_robots = max_robots
         self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
         # The "unchanged" band on dV, a fraction of each module's value range (interp mode: V is
@@ -462,18 +464,23 @@ class IntentionEngine:
         self.robots[perf.track_id] = robot
         return robot
 
-    def _performer_point(self, t: Track) -> tuple[float, float]:
+    def _performer_point(self, t: Track, others=()) -> tuple[float, float]:
         """A performer's floor point (observer frame, m). Cut by the image border its width is
         not its size: the range is kept from the memory (the last sighting not cut, moved by the
-        observer's motion) and only the bearing is new."""
-        p = observer_point(t, PERFORMER, self.field, self.intr, self.mount)
+        observer's motion) and only the bearing is new. Partly hidden by a nearer object (a ball
+        in front of it, a teammate; ``others``: the frame's tracks) its width is cut too: it is
+        ranged by its lowest row on the floor instead (:func:`hidden_performer_point`)."""
         left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
         if t.visibility != Visibility.PARTIAL or (left > _EDGE_PX and right < self.intr.width - 1 - _EDGE_PX):
-            # Whole, or hidden only in part by something in front (a ball, a teammate): the
-            # blob's box still spans the body's width in most views; only the image border is
-            # sure to cut it.
             self._whole.add(t.track_id)
-            return p
+            side = hidden_side(t, others)
+            if side:
+                q = hidden_performer_point(t, side, self.field, self.intr, self.mount)
+                if q is not None:
+                    self.hidden_sightings += 1
+                    return q
+            return observer_point(t, PERFORMER, self.field, self.intr, self.mount)
+        p = observer_point(t, PERFORMER, self.field, self.intr, self.mount)
         e = self.memory.get(f"{PERFORMER}:{t.track_id}")
         if e is None or t.track_id not in self._whole:
             return p  # never seen whole: the width's range is all there is (watching needs the bearing)
@@ -491,7 +498,7 @@ class IntentionEngine:
             if t is not None and t.since_seen_s <= self.fresh_s:
                 self.memory.observe(name, *observer_point(t, name, self.field, self.intr, self.mount, lead))
         for t in perfs:
-            self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t))
+            self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t, frame.tracks))
         points = {}
         for name in SEEN_OBJECTS:
             e = self.memory.get(name)

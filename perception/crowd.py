@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.camera_model import CameraMount, Intrinsics, camera_rotation_from_robot, pixel_to_floor
+from robot.camera_model import CameraMount, Intrinsics, floor_centre_of, width_on_floor
 
 #: A blob this many times one robot's expected width (or more) holds several robots. One robot
 #: alone measured at most 1.12 of its expectation in the rendered camera from 0.7 m to 6 m, on
@@ -42,20 +42,8 @@ class RobotSize:
     def expected_width_px(self, u: float, bottom: float) -> float | None:
         """The image width (px) of one robot whose lowest row is ``bottom`` at column ``u``;
         None when that row looks at or above the horizon (no floor point: no size)."""
-        floor = pixel_to_floor(u, bottom, self.mount, self.intr)
-        if floor is None:
-            return None
-        x, y = floor
-        d = math.hypot(x, y)
-        if d < 1e-6:
-            return None
-        cx, cy = x + self.radius * x / d, y + self.radius * y / d  # the centre, behind the contact point
-        rot = camera_rotation_from_robot(self.mount.pitch)
-        p = rot @ np.array([cx - self.mount.forward, cy, -self.mount.height])
-        z = float(p[2])
-        if z <= 1e-3:
-            return None
-        return 2.0 * self.radius * self.intr.fx / z
+        c = floor_centre_of(u, bottom, self.radius, self.mount, self.intr)
+        return None if c is None else width_on_floor(c[0], c[1], self.radius, self.mount, self.intr)
 
 
 def wide_enough_for_several(size: RobotSize, left: int, top: int, width: int, height: int) -> bool:

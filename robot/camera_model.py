@@ -149,14 +149,42 @@ def project_field_points(points: np.ndarray, robot_x: float, robot_y: float, rob
 def pixel_to_floor(u: float, v: float, mount: CameraMount, intr: Intrinsics) -> tuple[float, float] | None:
     """The floor point (z = 0) seen at pixel (u, v), in the robot frame (x forward, y left, m).
 
-    None when the pixel looks at or above the horizon. Used by the floor-plane tracker and by the
-    coordinate-transformation baseline; the proposed inference method never needs it."""
+    None when the pixel looks at or above the horizon. Used by the floor-plane tracker, the
+    coordinate-transformation baseline, and (through :func:`floor_centre_of`) to size robots seen
+    side by side or partly hidden, whose widths do not range them."""
     ray_cam = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
     ray_robot = camera_rotation_from_robot(mount.pitch).T @ ray_cam
     if ray_robot[2] >= -1e-9:
         return None
     t = mount.height / -ray_robot[2]
     return (mount.forward + t * ray_robot[0], t * ray_robot[1])
+
+
+def floor_centre_of(u: float, bottom: float, radius: float, mount: CameraMount,
+                    intr: Intrinsics) -> tuple[float, float] | None:
+    """The floor point (robot frame, x forward, y left, m) under the centre of an upright body
+    of horizontal radius ``radius`` m (a cylinder, a ball) whose lowest image row is ``bottom``
+    at column ``u`` (px): that row's ray meets the floor at the body's near contact point, and
+    the centre lies ``radius`` further along the ray. None at or above the horizon."""
+    floor = pixel_to_floor(u, bottom, mount, intr)
+    if floor is None:
+        return None
+    x, y = floor
+    d = math.hypot(x, y)
+    if d < 1e-6:
+        return None
+    return x + radius * x / d, y + radius * y / d
+
+
+def width_on_floor(x: float, y: float, radius: float, mount: CameraMount, intr: Intrinsics) -> float | None:
+    """Image width (px) of an upright cylinder of ``radius`` m centred on the floor point
+    (``x``, ``y``) (robot frame, m): ``2 radius fx / Z``, Z its centre's depth along the optical
+    axis at the camera's height. None behind the camera."""
+    p = camera_rotation_from_robot(mount.pitch) @ np.array([x - mount.forward, y, -mount.height])
+    z = float(p[2])
+    if z <= 1e-3:
+        return None
+    return 2.0 * radius * intr.fx / z
 
 
 def floor_row(distance: float, mount: CameraMount, intr: Intrinsics) -> float:

@@ -320,3 +320,62 @@ def test_module_heading_faces_the_first_object_when_both_do_not_fit():
     assert est.view_for(("ball", "teammate1")).get("teammate1").side == 0
     with pytest.raises(ValueError, match="heading_mode"):
         PerformerViewEstimator(MOUNT, INTR, F, heading_mode="ball")
+
+
+# --- a performer partly hidden by a nearer object ------------------------------------------------
+
+def _detected(i, name, det):
+    return Track(i, name, TrackStatus.CONFIRMED, det.u, det.v, det.bottom, det.bbox[2], det.bbox[3])
+
+
+@pytest.mark.rendered
+def test_a_performer_partly_behind_the_ball_is_ranged_by_its_floor_row_not_its_cut_width():
+    """Rendered: the performer 4.07 m from the observer with the ball 3.73 m away hiding its
+    right side (the performer at the ball, seen past it). Its width is cut (23 px for about 28),
+    so ranged by its width it is 0.75 m too far; by its lowest row on the floor, within 0.25 m."""
+    from perception.pipeline import Perception
+    from robot.config import load_config
+    from sim_backend.sim_camera import RenderedCamera
+    from sim_backend.world import World
+    from inference.estimation import hidden_performer_point, hidden_side, observer_point
+    from robot.field import WorldLayout
+
+    cfg = load_config()
+    intr, mount = cfg.intrinsics(), cfg.mount()
+    me = Pose2D(-2.375, -1.543, math.radians(39.98))
+    world = World(layout=WorldLayout(observer=me, performer=Pose2D(0.8, 1.0, 0.0), ball=(0.653, 0.649),
+                                     teammate1=(-1.843, -0.124), teammate2=(-0.943, 0.056)))
+    try:
+        dets, _ = Perception.from_config(cfg).process(RenderedCamera(world, "observer", intr, mount).capture())
+    finally:
+        world.close()
+    tracks = [_detected(i, d.name, d) for i, d in enumerate(dets.detections)]
+    perf = next(t for t in tracks if t.name == "performer")
+    dx, dy = 0.8 - me.x, 1.0 - me.y
+    truth = math.hypot(dx, dy)
+    side = hidden_side(perf, tracks)
+    assert side == 1  # the ball is on its right, in front
+    q = hidden_performer_point(perf, side, FieldSpec(), intr, mount)
+    assert q is not None and abs(math.hypot(*q) - truth) < 0.25, (q, truth)
+    by_width = observer_point(perf, "performer", FieldSpec(), intr, mount)
+    assert math.hypot(*by_width) - truth > 0.5  # what it was ranged at before
+    bearing = math.atan2(dy, dx) - me.heading
+    assert abs(math.atan2(q[1], q[0]) - bearing) < math.radians(1.5)
+
+
+def test_a_box_still_as_wide_as_the_body_keeps_its_width_and_a_farther_ball_hides_nothing():
+    from inference.estimation import hidden_performer_point, hidden_side
+
+    field = FieldSpec()
+    # a performer 3 m ahead, its box as wide as a whole body there (the geometric camera keeps it)
+    uv, _ = project_field_points(np.array([[3.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, MOUNT, INTR)
+    bottom = float(uv[0, 1])
+    whole = 2 * field.robot_radius * INTR.fx / 3.0
+    perf = Track(1, "performer", TrackStatus.CONFIRMED, INTR.cx, bottom - 8, bottom, whole, 16)
+    near_ball = Track(2, "ball", TrackStatus.CONFIRMED, INTR.cx + whole / 2 + 5, bottom - 5, bottom + 4, 12, 12)
+    far_ball = Track(3, "ball", TrackStatus.CONFIRMED, INTR.cx + whole / 2 + 5, bottom - 9, bottom - 4, 10, 10)
+    goal = Track(4, "blue_goal", TrackStatus.CONFIRMED, INTR.cx + whole / 2 + 20, bottom - 10, bottom + 6, 40, 20)
+    assert hidden_side(perf, [perf, near_ball]) == 1
+    assert hidden_side(perf, [perf, far_ball]) == 0  # behind it: the performer hides the ball
+    assert hidden_side(perf, [perf, goal]) == 0  # a goal is never in front of a performer
+    assert hidden_performer_point(perf, 1, field, INTR, MOUNT) is None  # not cut: its width ranges it

@@ -111,7 +111,8 @@ def test_objects_out_of_view_are_remembered_and_moved_by_the_observers_turning(m
 @pytest.mark.timeout(20)
 def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
     eng = IntentionEngine(modules)
-    ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
+    # the ball's box never meets the performer's (a nearer ball beside it would hide part of it)
+    ball = Track(9, "ball", TrackStatus.CONFIRMED, 80.0, 150.0, 160.0, 22.0, 22.0)
     for i in range(30):
         eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
     g = dict(eng.robots[1].reliability.g)
@@ -301,7 +302,7 @@ def test_a_performer_coming_back_into_view_is_matched_by_its_bearing_not_its_cut
     that bearing, reliabilities kept; a track on another bearing is another robot."""
     for u, same in ((130.0, True), (300.0, False)):
         eng = IntentionEngine(modules)
-        ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
+        ball = Track(9, "ball", TrackStatus.CONFIRMED, 80.0, 150.0, 160.0, 22.0, 22.0)  # never meets it
         for i in range(30):
             eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
         for i in range(30, 40):
