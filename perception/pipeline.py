@@ -37,7 +37,7 @@ class Perception:
     :func:`perception.detection.perturb`), drawn from ``rng``. ``min_area_px`` counts pixels of
     the frame as delivered. ``robot_size``: how one robot looks from this camera; with it, a blob
     of a class that may be seen several times (``max_count`` > 1) that is as wide as several
-    robots side by side is cut into them (:mod:`perception.crowd`; :attr:`splits` counts them)."""
+    robots side by side is cut into them (:mod:`perception.crowd`)."""
 
     def __init__(self, colors: Mapping[str, ColorSection], intr: Intrinsics, *,
                  tracker_params: TrackerParams | None = None, noise_px: float = 0.0, drop_rate: float = 0.0,
