@@ -170,18 +170,20 @@ def floor_centre_of(u: float, bottom: float, radius: float, mount: CameraMount,
     if floor is None:
         return None
     x, y = floor
-    d = math.hypot(x, y)
+    dx = x - mount.forward  # along the ray's floor projection, from below the camera
+    d = math.hypot(dx, y)
     if d < 1e-6:
         return None
-    return x + radius * x / d, y + radius * y / d
+    return x + radius * dx / d, y + radius * y / d
 
 
 def width_on_floor(x: float, y: float, radius: float, mount: CameraMount, intr: Intrinsics) -> float | None:
     """Image width (px) of an upright cylinder of ``radius`` m centred on the floor point
     (``x``, ``y``) (robot frame, m): ``2 radius fx / Z``, Z its centre's depth along the optical
     axis at the camera's height. None behind the camera."""
-    p = camera_rotation_from_robot(mount.pitch) @ np.array([x - mount.forward, y, -mount.height])
-    z = float(p[2])
+    # the optical axis in the robot frame is (cos pitch, 0, -sin pitch): the third row of
+    # camera_rotation_from_robot, written out (called per blob and per cut candidate)
+    z = math.cos(mount.pitch) * (x - mount.forward) + math.sin(mount.pitch) * mount.height
     if z <= 1e-3:
         return None
     return 2.0 * radius * intr.fx / z
