@@ -134,3 +134,16 @@ def test_cut_columns_on_drawn_masks():
     _rect(mix, w, 0, wf, 6)
     cuts = cut_columns(mix, int(INTR.cx - w / 2), bottom - 13, size, 4)
     assert len(cuts) == 2 and abs(cuts[0][1] - w) <= 1, (cuts, w, wf)
+
+
+def test_the_centre_lies_behind_the_contact_along_the_cameras_ray_on_a_forward_mount():
+    from robot.camera_model import CameraMount, floor_centre_of, pixel_to_floor
+
+    mount = CameraMount(forward=0.15, height=0.35, pitch=math.radians(20.0))
+    intr = INTR.pinhole()
+    u, v = 60.0, 180.0  # off to the left, below the horizon
+    fx, fy = pixel_to_floor(u, v, mount, intr)
+    cx, cy = floor_centre_of(u, v, 0.2, mount, intr)
+    assert math.hypot(cx - fx, cy - fy) == pytest.approx(0.2)
+    # on the same ray from below the camera, not from the robot's centre
+    assert math.atan2(cy, cx - mount.forward) == pytest.approx(math.atan2(fy, fx - mount.forward))
