@@ -129,9 +129,9 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
     if not isinstance(t, Track):
         return False
     try:
-        nums = (t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s)
-        if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in nums):
-            return False
+        for x in (t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s):
+            if x.__class__ is not float and not isinstance(x, (int, float)) or not math.isfinite(x):
+                return False
     except (AttributeError, TypeError):
         return False
     if t.width <= 0 or t.height <= 0 or t.width > 4 * width or t.height > 4 * height:
@@ -491,10 +491,13 @@ class IntentionEngine:
     def _remember(self, frame: TrackFrame) -> dict[str, tuple[float, float]]:
         """Put this frame's sightings into the memory; return the floor points (observer frame,
         m) of every object seen now or remembered well enough to give evidence."""
-        perfs = [t for t in frame.of(PERFORMER) if t.status in _USABLE and t.since_seen_s <= self.fresh_s]
+        by_name: dict[str, list[Track]] = {}
+        for t in frame.tracks:
+            by_name.setdefault(t.name, []).append(t)
+        perfs = [t for t in by_name.get(PERFORMER, ()) if t.status in _USABLE and t.since_seen_s <= self.fresh_s]
         lead = min(perfs, key=lambda t: t.track_id) if perfs else None
         for name in SEEN_OBJECTS:
-            t = _best(frame.of(name))
+            t = _best(by_name.get(name, ()))
             if t is not None and t.since_seen_s <= self.fresh_s:
                 self.memory.observe(name, *observer_point(t, name, self.field, self.intr, self.mount, lead))
         for t in perfs:
@@ -510,7 +513,6 @@ class IntentionEngine:
                     points: dict[str, tuple[float, float]]) -> IntentionEstimate:
         # A performer partly hidden has a wrong apparent size: its range comes from the memory
         # (see _performer_point); never seen whole yet, no evidence this frame (V and g stay).
-        observed: frozenset = frozenset()
         interp = self.value_mode == "interp"
         e = self.memory.get(f"{PERFORMER}:{perf.track_id}")
         if perf.track_id in self._whole and e is not None:
@@ -520,8 +522,9 @@ class IntentionEngine:
             per_module = self.heading_mode == "module"
             if self.replay:
                 self._extend_trail(robot, frame.stamp, pp, points)
+            evidence = {n: self.objects[n] <= observed for n in self.names}
             for name in self.names:
-                if not self.objects[name] <= observed:
+                if not evidence[name]:
                     continue  # the observer does not see what this module looks at: no evidence
                 if self.replay:
                     last = robot.last_evidence[name]
@@ -530,16 +533,20 @@ class IntentionEngine:
                     robot.last_evidence[name] = frame.stamp
                 if per_module:
                     view = robot.estimator.view_for(self.object_order[name])
-                self._accept_state(robot, name, self._value_state(self.specs[name], view))
-                v = self.interpolators[name].value(view) if interp else None
+                if interp:
+                    s, v = self.interpolators[name].state_and_value(view)
+                else:
+                    s, v = self._value_state(self.specs[name], view), None
+                self._accept_state(robot, name, s)
                 if v is None and robot.state[name] is not None:
                     v = self.tables[name][robot.state[name]]
                 if v is not None:
                     robot.v_now[name] = v
                     robot.acc[name][0] += v
                     robot.acc[name][1] += 1
+        else:
+            evidence = dict.fromkeys(self.names, False)
         values = dict(robot.v_now)
-        evidence = {n: self.objects[n] <= observed for n in self.names}
         if not interp:
             # Section 2.4 frame by frame; only modules that got evidence this frame may move g.
             g = robot.reliability.update({n: (values[n] if evidence[n] else None) for n in self.names})

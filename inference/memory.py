@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 
 @dataclass(frozen=True)
@@ -86,10 +87,10 @@ def inverse(d: Displacement) -> Displacement:
     return Displacement(-(c * d.dx + s * d.dy), -(-s * d.dx + c * d.dy), -d.dth)
 
 
-@dataclass(frozen=True)
-class Remembered:
+class Remembered(NamedTuple):
     """One object in the observer's frame: ``x``, ``y`` (m), ``age`` (s since last seen, 0 while
-    seen), ``sigma`` (m, 1-sigma position uncertainty), ``seen`` (seen this step)."""
+    seen), ``sigma`` (m, 1-sigma position uncertainty), ``seen`` (seen this step). Immutable (a
+    named tuple: made for every entry every frame)."""
 
     x: float
     y: float

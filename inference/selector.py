@@ -55,16 +55,20 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
     top = max(g[n] for n in cands)
     # "Equally supported": g within ``band`` of the best (quantised onto the tie tolerance so
     # sorting treats near-equal g as equal). Inside it the more specific module wins, then g.
-    tied = lambda n: g[n] >= top - band - G_TIE
-    key = lambda n: (not tied(n), -n_variables.get(n, 0) if tied(n) else 0, -round(g[n] / G_TIE),
-                     -n_variables.get(n, 0), -rise.get(n, 0.0), rank.get(n, len(rank)))
     # A candidate is named only once its g has reached ``name_level``: below it, a few more rises
     # than falls is what a performer with no intention shows too (its V goes up and down). The
     # ranking (and the band of equal support) is among the nameable ones, so a weakly supported
     # specific module never hides a nameable one; the rest follow in the same order.
-    below = lambda n: g[n] < name_level - G_TIE
-    cands.sort(key=lambda n: (below(n),) + key(n))
-    return Selection(tuple(cands), None if below(cands[0]) else cands[0])
+    tie_at, name_at, last = top - band - G_TIE, name_level - G_TIE, len(rank)
+
+    def key(n: str) -> tuple:
+        gn, nv = g[n], n_variables.get(n, 0)
+        tied = gn >= tie_at
+        return (gn < name_at, not tied, -nv if tied else 0, -round(gn / G_TIE), -nv,
+                -rise.get(n, 0.0), rank.get(n, last))
+
+    cands.sort(key=key)
+    return Selection(tuple(cands), None if g[cands[0]] < name_at else cands[0])
 
 
 #: Parameters of :func:`intention_probabilities` (see there), chosen by the Brier score over

@@ -24,9 +24,8 @@ from __future__ import annotations
 
 import bisect
 import math
-from itertools import product
 
-from inference.modules import ModuleSpec, StateVariable, _wrap
+from inference.modules import ModuleSpec, StateVariable, _wrap, quantise, variable_value
 from inference.view import SelfView
 
 
@@ -87,22 +86,44 @@ class ValueInterpolator:
             place.append(p)
             p *= v.n_values
         self.place = tuple(reversed(place))
+        self._n_values = tuple(v.n_values for v in self.vars)
 
     def value(self, view: SelfView) -> float | None:
         """Interpolated V (see the module docstring) of the module's state in ``view``."""
-        axes = []
-        for var, c in zip(self.vars, self.centres):
+        return self.state_and_value(view)[1]
+
+    def state_and_value(self, view: SelfView) -> tuple[int, float | None]:
+        """(value state, interpolated V) of the module in ``view``, from one reading of each
+        variable: the state is :func:`inference.modules.value_state`'s (an ordered variable's
+        continuous value quantised by its edges, out of sight at its out value; other kinds by
+        :func:`inference.modules.variable_value`), V as :meth:`value`."""
+        state = 0
+        corners = [(1.0, 0)]  # (weight, table index) of the interpolation cell's corners so far
+        for var, c, n, pl in zip(self.vars, self.centres, self._n_values, self.place):
             x = continuous_value(var, view) if c else None
-            axes.append(((var.out_value, 1.0),) if x is None else axis_weights(x, c))
+            if x is None:
+                idx = var.out_value if c else variable_value(var, view)
+                off = var.out_value * pl
+                if off:
+                    corners = [(w, s + off) for w, s in corners]
+            else:
+                idx = quantise(x, var.edges)
+                axis = axis_weights(x, c)
+                if len(axis) == 1:
+                    off = axis[0][0] * pl
+                    if off:
+                        corners = [(w, s + off) for w, s in corners]
+                else:
+                    (k0, w0), (k1, w1) = axis
+                    o0, o1 = k0 * pl, k1 * pl
+                    corners = [(w * w0, s + o0) for w, s in corners] + [(w * w1, s + o1) for w, s in corners]
+            state = state * n + idx
         num = den = 0.0
-        for corner in product(*axes):
-            w, s = 1.0, 0
-            for (idx, wi), pl in zip(corner, self.place):
-                w *= wi
-                s += idx * pl
-            v = self.table[s]
+        table = self.table
+        for w, s in corners:
+            v = table[s]
             if v is None or w <= 0.0:
                 continue
             num += w * v
             den += w
-        return num / den if den > 0.0 else None
+        return state, (num / den if den > 0.0 else None)

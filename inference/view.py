@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from robot.camera_model import Intrinsics
 from robot.observation import DetectionFrame, Visibility
 
 
-@dataclass(frozen=True)
-class ObjectView:
-    """One object as seen from a robot's own camera.
+class ObjectView(NamedTuple):
+    """One object as seen from a robot's own camera (immutable; a named tuple, made per object
+    per module view per frame).
 
     ``y``: the lowest image row of the object (px; larger = nearer), the paper's "position y on
     the image"; ``azimuth``: bearing of the object's centroid from the optical axis (rad, positive

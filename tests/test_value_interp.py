@@ -152,3 +152,56 @@ def test_interp_engine_gets_evidence_inside_one_bin_and_none_without_objects():
     assert len(set(gs[eng_ticks(eng):])) == 1
     with pytest.raises(ValueError):
         IntentionEngine(modules, value_mode="bogus")
+
+
+@pytest.mark.timeout(20)
+def test_one_reading_gives_the_value_state_and_the_interpolated_v_of_every_module():
+    """ValueInterpolator.state_and_value reads each variable once for both; its state must be
+    value_state's and its V value()'s, in view, out of view, at the edges and between bins."""
+    import random
+
+    rng = random.Random(7)
+    names = sorted({o for s in SPECS for o in s.objects})
+    for spec in SPECS:
+        table = [None if rng.random() < 0.2 else rng.uniform(-1.0, 1.0) for _ in range(spec.n_states)]
+        vi = ValueInterpolator(spec, table)
+        for _ in range(400):
+            objs = {}
+            for name in names:
+                r = rng.random()
+                if r < 0.25:
+                    continue  # not listed: out of view
+                if r < 0.35:
+                    objs[name] = ObjectView(side=rng.choice((-1, 0, 1)))
+                    continue
+                y = rng.choice((rng.uniform(-20.0, 260.0), float(rng.randrange(0, 240))))
+                objs[name] = ObjectView(y=y, azimuth=rng.uniform(-0.6, 0.6),
+                                        visibility=rng.choice((Visibility.FULL, Visibility.PARTIAL)))
+            view = SelfView(objs)
+            state, v = vi.state_and_value(view)
+            assert state == value_state(spec, view)
+            ref = _multilinear(vi, view)
+            assert (v is None) == (ref is None)
+            if v is not None:
+                assert v == pytest.approx(ref, abs=1e-12)
+
+
+def _multilinear(vi, view):
+    """V by the definition, written out independently: every corner of the cell of the ordered
+    variables (the product of their two nearest bins), weights renormalised over visited ones."""
+    from itertools import product
+
+    from inference.modules import encode
+    from inference.value_interp import continuous_value
+
+    axes = []
+    for var, c in zip(vi.vars, vi.centres):
+        x = continuous_value(var, view) if c else None
+        axes.append(((var.out_value, 1.0),) if x is None else axis_weights(x, c))
+    num = den = 0.0
+    for corner in product(*axes):
+        w = math.prod(wi for _, wi in corner)
+        t = vi.table[encode(vi.vars, [i for i, _ in corner])]
+        if t is not None and w > 0.0:
+            num, den = num + w * t, den + w
+    return num / den if den > 0.0 else None
