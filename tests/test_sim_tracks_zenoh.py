@@ -67,9 +67,13 @@ def test_geometric_camera_frames_published_with_wall_stamps():
         # (a fixed sleep was not always enough on a loaded machine)
         assert wait_for(lambda: pub._tracks.matched and pub._detections.matched)
         outcomes = []
-        for _ in range(10):
+        for i in range(10):
             world.step(8)
             outcomes.append(pub.step())
+            # at the camera's pace, not in a burst: the publishers drop what their queue cannot
+            # take (congestion control DROP, by design), and a starved sender on a loaded
+            # machine could not drain ten frames sent back to back
+            assert wait_for(lambda: len(tracks) > i and len(dets) > i), (i, len(tracks), len(dets))
         assert outcomes == [PUBLISHED] * 10
         assert pub.step() == SAME_FRAME  # no new frame: nothing published twice
         assert wait_for(lambda: len(tracks) == 10 and len(dets) == 10)
