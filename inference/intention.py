@@ -211,6 +211,34 @@ NAME_LEVEL = 0.3
 #: is its doing (IntentionEngine._update_ball_owner). A robot of radius 0.2 m touches a ball of
 #: radius 0.04 m at 0.24 m; a dribbler stays within about 0.35 m.
 OWN_BALL_M = 0.4
+#: The performer that has the ball keeps it while it stays this near (centre to centre, m): a
+#: dribbler pushes the ball on ahead of it, and the observer's estimates of two robots this
+#: near one ball are not good to a few centimetres (measured on the rendered camera: a dribbler
+#: 4 m away estimated 0.43-0.51 m from its ball, a robot passing beside it at 0.31-0.39 m).
+KEEP_BALL_M = 0.6
+
+#: The ball rolls when it moved at least this fast (m/s) over the last ``BALL_MOTION_S`` s of
+#: sightings (the observer's odometry frame); a robot then moves it only from behind: within
+#: ``PUSH_CONE_DEG`` of the ball's direction of motion, seen from the robot
+#: (IntentionEngine._update_ball_owner). A robot beside a rolling ball did not set it rolling.
+BALL_ROLLING_MPS = 0.25
+BALL_MOTION_S = 0.5
+PUSH_CONE_DEG = 60.0
+
+
+def pushes(robot: tuple[float, float], ball: tuple[float, float], motion: tuple[float, float] | None) -> bool:
+    """Whether a robot at ``robot`` may be what moves a ball at ``ball`` rolling by ``motion``
+    (any common floor frame, m; ``motion`` the ball's displacement over a short time, or None
+    when it is not known to roll): always when the ball is not rolling, else only from behind,
+    the ball within ``PUSH_CONE_DEG`` of the direction of motion as the robot sees it."""
+    if motion is None:
+        return True
+    ax, ay = ball[0] - robot[0], ball[1] - robot[1]
+    n, m = math.hypot(ax, ay), math.hypot(*motion)
+    if n < 1e-6 or m < 1e-9:
+        return True
+    return (ax * motion[0] + ay * motion[1]) / (n * m) >= math.cos(math.radians(PUSH_CONE_DEG))
+
 
 #: A module whose evidence resumes after this long without (s) gets the performer's path since
 #: weighed late (:meth:`IntentionEngine._replay`).
@@ -325,6 +353,7 @@ class IntentionEngine:
         self.eps = ({n: dv_band * self.ranges[n] for n in self.names} if value_mode == "interp" else EQUAL_EPS)
         self.robots: dict[int, _Robot] = {}
         self._owner: int | None = None  # the performer track that moves the ball (_update_ball_owner)
+        self._ball_path: deque = deque()  # (stamp, ball in the odometry frame) while several performers
         self.dropped: Counter = Counter()
         self.frames = 0
         self._last_stamp = -math.inf
@@ -395,21 +424,53 @@ class IntentionEngine:
 
     def _update_ball_owner(self, points: dict[str, tuple[float, float]]) -> None:
         """Which performer moves the ball: the one nearest it once it is within ``OWN_BALL_M``
-        (centre to centre, m), kept until another comes that near. None before any has."""
+        (centre to centre, m) and, while the ball rolls, behind it (:func:`pushes`); kept while
+        it stays within ``KEEP_BALL_M``, else until another takes it. None before any has."""
         ball = points.get(BALL)
-        if ball is None:
-            return
+        if ball is None or len(self.robots) < 2:
+            self._ball_path.clear()
+            if ball is None:
+                return
+        motion = self._ball_motion(points) if len(self.robots) > 1 else None
+        if self._owner in self.robots:
+            e = self.memory.get(f"{PERFORMER}:{self._owner}")
+            if e is not None and math.hypot(e.x - ball[0], e.y - ball[1]) <= KEEP_BALL_M:
+                return
         near, near_d = None, OWN_BALL_M
         for tid in self.robots:
             e = self.memory.get(f"{PERFORMER}:{tid}")
             if e is not None:
                 d = math.hypot(e.x - ball[0], e.y - ball[1])
-                if d <= near_d:
+                if d <= near_d and pushes((e.x, e.y), ball, motion):
                     near, near_d = tid, d
         if near is not None:
             self._owner = near
         elif self._owner not in self.robots:
             self._owner = None
+
+    def _ball_motion(self, points: dict[str, tuple[float, float]]) -> tuple[float, float] | None:
+        """The ball's displacement (m, the observer's CURRENT frame) over the last
+        ``BALL_MOTION_S`` s of its sightings, when it rolls at ``BALL_ROLLING_MPS`` or faster;
+        None when it does not, or too few sightings span the window."""
+        e = self.memory.get(BALL)
+        path = self._ball_path
+        if e is None or not e.seen:
+            return None
+        stamp = self._last_stamp
+        path.append((stamp, self._odom(points[BALL])))
+        while len(path) > 1 and stamp - path[1][0] >= BALL_MOTION_S:
+            path.popleft()
+        t0, (x0, y0) = path[0]
+        dt = stamp - t0
+        if dt < 0.6 * BALL_MOTION_S or dt > 2.0 * BALL_MOTION_S:
+            return None
+        x1, y1 = path[-1][1]
+        if math.hypot(x1 - x0, y1 - y0) < BALL_ROLLING_MPS * dt:
+            return None
+        # odometry frame -> the current frame: a direction turns by minus the observer's heading
+        c, s_ = math.cos(self._pose.dth), math.sin(self._pose.dth)
+        dx, dy = x1 - x0, y1 - y0
+        return c * dx + s_ * dy, -s_ * dx + c * dy
 
     def _points_for(self, tid: int, robot: _Robot, points: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
         """The objects as they count for performer ``tid``. The ball's motion is credited to the

@@ -349,3 +349,51 @@ def test_the_balls_motion_counts_only_for_the_performer_that_moves_it(modules):
     solo.memory.observe("performer:1", 3.0, 0.0)
     solo._update_ball_owner({"ball": (1.0, 0.0)})
     assert solo._points_for(1, solo.robots[1], {"ball": (1.0, 0.0)})["ball"] == (1.0, 0.0)
+
+
+def test_a_robot_beside_a_rolling_ball_or_near_a_dribbled_one_does_not_take_it(modules):
+    """The ball's mover keeps it while it stays within KEEP_BALL_M; once it is out of reach, a
+    robot beside the rolling ball does not take it (it did not set it rolling), a robot behind
+    it does, and a robot at a ball that lies still does."""
+    from inference.intention import KEEP_BALL_M, OWN_BALL_M, _Robot, pushes
+
+    assert pushes((0.0, 0.0), (0.3, 0.0), (0.2, 0.0)) and not pushes((0.0, 0.3), (0.0, 0.0), (0.2, 0.0))
+    assert pushes((0.0, 0.3), (0.0, 0.0), None)  # not rolling: any robot may take it
+    assert not pushes((0.5, 0.0), (0.2, 0.0), (0.2, 0.0))  # ahead of a rolling ball
+    assert OWN_BALL_M < KEEP_BALL_M
+
+    def engine_with(owner_at, other_at):
+        eng = IntentionEngine(modules)
+        eng.robots = {1: _Robot(eng), 2: _Robot(eng)}
+        eng._owner = 1
+        eng.memory.observe("performer:1", *owner_at)
+        eng.memory.observe("performer:2", *other_at)
+        return eng
+
+    def roll(eng, start, velocity, seconds=0.6, owner_at=None):
+        """The ball seen rolling from ``start`` at ``velocity`` (m/s) for ``seconds``, 30 Hz."""
+        for k in range(int(seconds * 30) + 1):
+            t = k / 30.0
+            eng._last_stamp = t
+            ball = (start[0] + velocity[0] * t, start[1] + velocity[1] * t)
+            eng.memory.observe("ball", *ball)
+            eng._update_ball_owner({"ball": ball})
+        return ball
+
+    # A dribbler 0.5 m behind its ball, another robot 0.3 m beside it: the dribbler keeps it.
+    eng = engine_with((1.5, 0.0), (2.0, 0.3))
+    eng.memory.observe("ball", 2.0, 0.0)
+    eng._update_ball_owner({"ball": (2.0, 0.0)})
+    assert eng._owner == 1
+    # Kicked away (the owner 2 m behind): a robot beside its path does not take it...
+    eng = engine_with((0.0, 0.0), (2.7, 0.35))
+    roll(eng, (2.0, 0.0), (1.0, 0.0))
+    assert eng._owner == 1
+    # ...a robot behind it (following it up) does.
+    eng = engine_with((0.0, 0.0), (2.3, 0.05))
+    roll(eng, (2.0, 0.0), (1.0, 0.0))
+    assert eng._owner == 2
+    # A ball lying still, its last mover away: the robot that comes to it takes it, from any side.
+    eng = engine_with((0.0, 0.0), (2.0, 0.35))
+    roll(eng, (2.0, 0.0), (0.0, 0.0))
+    assert eng._owner == 2
