@@ -191,16 +191,27 @@ OCCLUDERS = (BALL, TEAMMATE1, TEAMMATE2, PERFORMER)
 #: by what hides it. A whole robot measures 1.03-1.12 of that width in the rendered camera
 #: (``tests/test_crowd.py``); the geometric camera keeps a hidden body's whole box.
 CUT_WIDTH = 0.9
+#: A performer's box narrower than this share of a whole body on its lowest row is a sliver of
+#: it, whether or not the observer tracks what hides it (a frame may have lost the occluder's
+#: box, or the occluder is not tracked): ranged by its row too. Ranged by its width, a sliver
+#: 4 px wide of a robot 2.3 m away behind a teammate read 30 m. Whole robots measure 0.72 of the
+#: width and more in the rendered camera (``tests/test_crowd.py``); with no occluder in sight
+#: the row is trusted only for a box far too narrow to be a body (a camera pitch off by a few
+#: degrees moves the row's range, never the width's).
+SLIVER_WIDTH = 0.3
 
 
 def hidden_side(perf: Track, others) -> int:
     """Which side of ``perf``'s image box a NEARER object hides (its box meets the performer's,
     within 2 px, on overlapping rows, and its lowest row is at least as low: it stands nearer on
-    the floor): +1 the right, -1 the left, 0 none. ``others``: the frame's other tracks."""
+    the floor): +1 the right, -1 the left, 0 none. ``others``: the frame's other tracks; one
+    counts when its box is as fresh as the performer's (seen since; in a dropped frame every
+    track coasts, and the boxes still say who hides whom)."""
     left, right = perf.u - perf.width / 2.0, perf.u + perf.width / 2.0
     top, bottom = perf.bottom - perf.height, perf.bottom
     for o in others:
-        if o is perf or o.name not in OCCLUDERS or o.status not in _USABLE or o.since_seen_s > 0.0:
+        if (o is perf or o.name not in OCCLUDERS or o.status not in _USABLE
+                or o.since_seen_s > perf.since_seen_s + 1e-9):
             continue
         ol, orr = o.u - o.width / 2.0, o.u + o.width / 2.0
         if ol > right + 2.0 or orr < left - 2.0 or o.bottom - o.height > bottom or o.bottom < top:
@@ -212,21 +223,24 @@ def hidden_side(perf: Track, others) -> int:
 
 
 def hidden_performer_point(perf: Track, side: int, field: FieldSpec, intr: Intrinsics,
-                           mount: CameraMount) -> tuple[float, float] | None:
+                           mount: CameraMount, cut: float = CUT_WIDTH) -> tuple[float, float] | None:
     """Floor position (m, observer frame) of a performer partly hidden on ``side`` (+1 right, -1
-    left of its image box) by a nearer object, when that cut its width: narrower than
-    :data:`CUT_WIDTH` of a whole body standing on its lowest row. It is then ranged by that row
-    on the floor (the camera's mount; the body's radius behind the near contact), and its column
-    is that of a whole body's width from its edge that is not hidden. None when the width is not
-    cut (a box that still spans the body: its width ranges it better) or the row is at or above
-    the horizon."""
+    left of its image box; 0 not known) by a nearer object, when that cut its width: narrower
+    than ``cut`` (:data:`CUT_WIDTH`) of a whole body standing on its lowest row. It is then ranged by that
+    row on the floor (the camera's mount; the body's radius behind the near contact), and its
+    column is that of a whole body's width from its edge that is not hidden (side 0: its box's
+    centre). None when the width is not cut (a box that still spans the body: its width ranges
+    it better) or the row is at or above the horizon."""
     c = floor_centre_of(perf.u, perf.bottom, field.robot_radius, mount, intr)
     if c is None:
         return None
     w = width_on_floor(c[0], c[1], field.robot_radius, mount, intr)
-    if w is None or perf.width >= CUT_WIDTH * w:
+    if w is None or perf.width >= cut * w:
         return None
-    u = (perf.u - perf.width / 2.0 + w / 2.0) if side > 0 else (perf.u + perf.width / 2.0 - w / 2.0)
+    if side == 0:
+        u = perf.u
+    else:
+        u = (perf.u - perf.width / 2.0 + w / 2.0) if side > 0 else (perf.u + perf.width / 2.0 - w / 2.0)
     r = math.hypot(c[0] - mount.forward, c[1])
     b = azimuth_of_column(u, intr)
     return mount.forward + r * math.cos(b), r * math.sin(b)

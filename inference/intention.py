@@ -70,8 +70,9 @@ import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-from inference.estimation import (_EDGE_PX, HEADING_MODES, SEEN_OBJECTS, PerformerViewEstimator, _best,
-                                  hidden_performer_point, hidden_side, observer_point)
+from inference.estimation import (_EDGE_PX, CUT_WIDTH, HEADING_MODES, SEEN_OBJECTS, SLIVER_WIDTH,
+                                  PerformerViewEstimator, _best, hidden_performer_point, hidden_side,
+                                  observer_point)
 from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
@@ -195,6 +196,15 @@ class _Robot:
 #: move at up to about half a metre a second.
 MEMORY_GROWTH = {"yellow_goal": 0.02, "blue_goal": 0.02, "teammate1": 0.02, "teammate2": 0.02, "ball": 0.5}
 
+#: The objects that stand still (the goals, the performer's teammates): remembered for
+#: ``landmark_memory_s`` (default ``LANDMARK_MEMORY_S``, never less than ``memory_s``), while
+#: their uncertainty stays within ``max_sigma_m`` (at 0.02 m/s, about 20 s). A goal forgotten
+#: after 10 s turned the other goal's mouth across the performer's line of sight instead of the
+#: field (IntentionEngine's estimator, ``_mouth``): a GoToYellow performer standing at its goal
+#: fell out of its arrival states and lost g while nothing moved.
+LANDMARKS = ("yellow_goal", "blue_goal", "teammate1", "teammate2")
+LANDMARK_MEMORY_S = 30.0
+
 
 #: The g a candidate needs before it is named (see :func:`inference.selector.select_intention`):
 #: three more rises than falls. A performer with no intention (wandering at 0.3 m/s) walks some g
@@ -273,7 +283,7 @@ class IntentionEngine:
                  dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
                  name_level: float | None = None, stall_s: float = 2.0, stall_beta: float = 0.1,
-                 heading_mode: str = "module", replay: bool = True):
+                 heading_mode: str = "module", replay: bool = True, landmark_memory_s: float | None = None):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -343,7 +353,11 @@ class IntentionEngine:
         self.forget_after_s = self.memory_s if forget_after_s is None else float(forget_after_s)
         self.fresh_s = float(fresh_s)
         self.max_sigma_m = float(max_sigma_m)
-        self.memory = ObjectMemory(self.memory_s, growth=MEMORY_GROWTH, default_growth=0.5)
+        landmark_s = LANDMARK_MEMORY_S if landmark_memory_s is None else float(landmark_memory_s)
+        if not (math.isfinite(landmark_s) and landmark_s >= 0.0):
+            raise ValueError(f"landmark_memory_s must be finite and >= 0, got {landmark_memory_s!r}")
+        self.memory = ObjectMemory(self.memory_s, growth=MEMORY_GROWTH, default_growth=0.5,
+                                   lifetimes=dict.fromkeys(LANDMARKS, max(landmark_s, self.memory_s)))
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
         self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden by a nearer object
         self.max_robots = max_robots
@@ -354,6 +368,7 @@ class IntentionEngine:
         self.robots: dict[int, _Robot] = {}
         self._owner: int | None = None  # the performer track that moves the ball (_update_ball_owner)
         self._ball_path: deque = deque()  # (stamp, ball in the odometry frame) while several performers
+        self._superseded: set[int] = set()  # old performer tracks whose robot a new track took over
         self.dropped: Counter = Counter()
         self.frames = 0
         self._last_stamp = -math.inf
@@ -400,12 +415,17 @@ class IntentionEngine:
             frame = TrackFrame(stamp, frame.seq, frame.width, frame.height, tuple(good))
         points = self._remember(frame)
         seen = []
-        for perf in good:
-            if perf.name != PERFORMER or perf.status not in _USABLE or perf.since_seen_s > self.fresh_s:
-                continue
+        perfs = [t for t in good if t.name == PERFORMER and t.status in _USABLE and t.since_seen_s <= self.fresh_s]
+        if self._superseded:
+            self._superseded &= {t.track_id for t in perfs}
+        coasting = {t.track_id for t in perfs if t.since_seen_s > 0.0}
+        # measured tracks first: a new one may take over a robot whose old track only coasts
+        for perf in sorted(perfs, key=lambda t: t.since_seen_s):
+            if perf.track_id in self._superseded:
+                continue  # an old track coasting on after a new one took its robot over
             robot = self.robots.get(perf.track_id)
             if robot is None:
-                robot = self._reassociate(perf, stamp)
+                robot = self._reassociate(perf, stamp, coasting)
             if robot is None:
                 if len(self.robots) >= self.max_robots:
                     self._drop("too_many_robots")
@@ -487,11 +507,14 @@ class IntentionEngine:
         held[BALL] = move_point(robot.ball_held, self._pose)
         return held
 
-    def _reassociate(self, perf: Track, stamp: float) -> _Robot | None:
+    def _reassociate(self, perf: Track, stamp: float, coasting: set[int] = frozenset()) -> _Robot | None:
         """A new performer track where the memory puts a performer the observer lost (out of
         view, or its track dropped and reborn): the same robot, its reliabilities kept, re-keyed
         to the new track. The gate is the remembered position's 3-sigma circle plus 0.5 m around
-        the new track's bearing ray (its range is not trusted: see below)."""
+        the new track's bearing ray (its range is not trusted: see below). A new track MEASURED
+        where an old one only coasts (``coasting``: track ids in this frame not measured in it)
+        is the tracker's rebirth of the same robot too: the old track is then superseded, its
+        coasting frames ignored until it ends."""
         new = self.memory.get(f"{PERFORMER}:{perf.track_id}")
         if new is None:
             return None
@@ -503,11 +526,12 @@ class IntentionEngine:
         f = self.mount.forward
         b = math.atan2(new.y, new.x - f)
         best, best_d = None, math.inf
+        measured = perf.since_seen_s <= 0.0
         for tid, r in self.robots.items():
             if r.last_seen >= stamp:
                 continue  # seen this frame: another performer
             e = self.memory.get(f"{PERFORMER}:{tid}")
-            if e is None or e.seen:
+            if e is None or (e.seen and not (measured and tid in coasting)):
                 continue
             along = (e.x - f) * math.cos(b) + e.y * math.sin(b)
             across = abs(-(e.x - f) * math.sin(b) + e.y * math.cos(b))
@@ -518,6 +542,8 @@ class IntentionEngine:
             return None
         robot = self.robots.pop(best)
         self.memory.forget(f"{PERFORMER}:{best}")
+        if best in coasting:
+            self._superseded.add(best)
         if self._owner == best:
             self._owner = perf.track_id
         if best in self._whole:
@@ -530,16 +556,17 @@ class IntentionEngine:
         not its size: the range is kept from the memory (the last sighting not cut, moved by the
         observer's motion) and only the bearing is new. Partly hidden by a nearer object (a ball
         in front of it, a teammate; ``others``: the frame's tracks) its width is cut too: it is
-        ranged by its lowest row on the floor instead (:func:`hidden_performer_point`)."""
+        ranged by its lowest row on the floor instead (:func:`hidden_performer_point`); so is a
+        sliver of a body (``SLIVER_WIDTH``) whatever hides it."""
         left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
         if t.visibility != Visibility.PARTIAL or (left > _EDGE_PX and right < self.intr.width - 1 - _EDGE_PX):
             self._whole.add(t.track_id)
             side = hidden_side(t, others)
-            if side:
-                q = hidden_performer_point(t, side, self.field, self.intr, self.mount)
-                if q is not None:
-                    self.hidden_sightings += 1
-                    return q
+            q = hidden_performer_point(t, side, self.field, self.intr, self.mount,
+                                       CUT_WIDTH if side else SLIVER_WIDTH)
+            if q is not None:
+                self.hidden_sightings += 1
+                return q
             return observer_point(t, PERFORMER, self.field, self.intr, self.mount)
         p = observer_point(t, PERFORMER, self.field, self.intr, self.mount)
         e = self.memory.get(f"{PERFORMER}:{t.track_id}")
@@ -562,7 +589,8 @@ class IntentionEngine:
             if t is not None and t.since_seen_s <= self.fresh_s:
                 self.memory.observe(name, *observer_point(t, name, self.field, self.intr, self.mount, lead))
         for t in perfs:
-            self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t, frame.tracks))
+            if t.track_id not in self._superseded:
+                self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t, frame.tracks))
         points = {}
         for name in SEEN_OBJECTS:
             e = self.memory.get(name)

@@ -111,15 +111,20 @@ class Remembered(NamedTuple):
 class ObjectMemory:
     """Objects by name in the observer's frame (see the module docstring).
 
-    ``memory_s``: an entry unseen this long is forgotten (s); ``sigma0``: the uncertainty of a
-    fresh sighting (m); ``growth``: m/s of uncertainty per unseen second, per object name (a
-    name not listed grows at ``default_growth``)."""
+    ``memory_s``: an entry unseen this long is forgotten (s); ``lifetimes``: another time for
+    some names (s; the landmarks, which stand still); ``sigma0``: the uncertainty of a fresh
+    sighting (m); ``growth``: m/s of uncertainty per unseen second, per object name (a name not
+    listed grows at ``default_growth``)."""
 
     def __init__(self, memory_s: float = 10.0, sigma0: float = 0.1, growth: dict[str, float] | None = None,
-                 default_growth: float = 0.3):
+                 default_growth: float = 0.3, lifetimes: dict[str, float] | None = None):
         if not (math.isfinite(memory_s) and memory_s >= 0.0):
             raise ValueError(f"memory_s must be finite and >= 0, got {memory_s!r}")
+        for name, life in (lifetimes or {}).items():
+            if not (isinstance(life, (int, float)) and math.isfinite(life) and life >= 0.0):
+                raise ValueError(f"lifetime of {name!r} must be finite and >= 0, got {life!r}")
         self.memory_s = float(memory_s)
+        self.lifetimes = {n: float(v) for n, v in (lifetimes or {}).items()}
         self.sigma0 = float(sigma0)
         self.growth = dict(growth or {})
         self.default_growth = float(default_growth)
@@ -127,12 +132,13 @@ class ObjectMemory:
 
     def advance(self, d: Displacement, dt: float) -> None:
         """The observer moved by ``d`` over ``dt`` s: every entry moves, ages and grows uncertain;
-        entries older than ``memory_s`` are forgotten."""
+        entries older than ``memory_s`` (or their name's lifetime) are forgotten."""
         dt = dt if (math.isfinite(dt) and dt > 0.0) else 0.0
         out = {}
+        lifetimes, memory_s = self.lifetimes, self.memory_s
         for name, e in self.entries.items():
             age = e.age + dt
-            if age > self.memory_s:
+            if age > lifetimes.get(name, memory_s):
                 continue
             x, y = move_point((e.x, e.y), d) if d is not ZERO else (e.x, e.y)
             out[name] = Remembered(x, y, age, e.sigma + self.growth.get(name, self.default_growth) * dt, False)

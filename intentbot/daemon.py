@@ -217,6 +217,7 @@ def inference_parameters(cfg) -> dict:
 
     return {"modules": load_artifact(cfg.inference.artifact or None), "beta": cfg.inference.beta,
             "mount": cfg.mount(), "intr": cfg.intrinsics(), "memory_s": cfg.inference.memory_s,
+            "landmark_memory_s": cfg.inference.landmark_memory_s,
             "stall_s": cfg.inference.stall_s, "heading_mode": cfg.inference.heading}
 
 

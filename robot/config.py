@@ -188,6 +188,7 @@ class InferenceSection:
     artifact: str = _f("", doc="learned modules (.npz); empty = the shipped artifact")
     beta: float = _f(0.1, min=0.0, max=1.0, doc="reliability step (the paper's beta)")
     memory_s: float = _f(10.0, min=0.0, max=600.0, doc="objects out of view are remembered this long (s)")
+    landmark_memory_s: float = _f(30.0, min=0.0, max=600.0, doc="the goals and teammates (which stand still) out of view are remembered this long (s; never less than memory_s), while their uncertainty stays small")
     stall_s: float = _f(2.0, min=0.0, max=60.0, doc="a module loses reliability each evidence period while neither its mean V nor that of a part of its task (a module whose objects are among its own) over the last stall_s (s) is higher than over the stall_s before, unless the performer has arrived; 0 = the paper's rule")
     heading: str = _f("module", choices=("module", "travel"),
                       doc="the performer's heading for each module's value: the one that shows the module its own objects, or the direction the performer travels")

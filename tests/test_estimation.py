@@ -379,3 +379,24 @@ def test_a_box_still_as_wide_as_the_body_keeps_its_width_and_a_farther_ball_hide
     assert hidden_side(perf, [perf, far_ball]) == 0  # behind it: the performer hides the ball
     assert hidden_side(perf, [perf, goal]) == 0  # a goal is never in front of a performer
     assert hidden_performer_point(perf, 1, field, INTR, MOUNT) is None  # not cut: its width ranges it
+
+
+def test_in_a_dropped_frame_the_coasting_boxes_still_say_who_hides_whom():
+    """Every track coasts through a frame whose detections were dropped: an occluder coasting
+    as long as the performer still hides it; one staler than the performer's box does not."""
+    import dataclasses
+
+    from inference.estimation import hidden_side
+
+    field = FieldSpec()
+    uv, _ = project_field_points(np.array([[3.0, 0.0, 0.0]]), 0.0, 0.0, 0.0, MOUNT, INTR)
+    bottom = float(uv[0, 1])
+    whole = 2 * field.robot_radius * INTR.fx / 3.0
+    perf = Track(1, "performer", TrackStatus.COASTING, INTR.cx, bottom - 8, bottom, whole / 4, 16, since_seen_s=1 / 30)
+    mate = Track(2, "teammate1", TrackStatus.COASTING, INTR.cx + whole / 2, bottom - 20, bottom + 30, whole * 1.5, 60,
+                 since_seen_s=1 / 30)
+    assert hidden_side(perf, [perf, mate]) == 1
+    stale = dataclasses.replace(mate, since_seen_s=0.2)
+    assert hidden_side(perf, [perf, stale]) == 0
+    measured = dataclasses.replace(perf, status=TrackStatus.CONFIRMED, since_seen_s=0.0)
+    assert hidden_side(measured, [measured, mate]) == 0  # a coasting box next to a measured one: not evidence

@@ -124,6 +124,44 @@ def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
     assert set(eng.robots) == {7} and est.g["GoToBall"] >= g["GoToBall"] > 0.0
 
 
+def test_a_new_track_measured_where_the_old_one_only_coasts_takes_its_robot_over(modules):
+    """The tracker may give a robot a second track while the first coasts on its prediction (the
+    observer turned fast, the detection jumped out of the old track's gate): the new track is
+    the same robot, reliabilities kept, and the old one's coasting frames are ignored."""
+    eng = IntentionEngine(modules)
+    ball = Track(9, "ball", TrackStatus.CONFIRMED, 80.0, 150.0, 160.0, 22.0, 22.0)
+    for i in range(30):
+        eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
+    g = dict(eng.robots[1].reliability.g)
+    assert max(g.values()) > 0.0
+    for i in range(30, 36):  # the old track coasts on to the right, a new one is measured
+        old = _perf(1, u=133.0 + 4.0 * (i - 29), bottom=150.0, status=TrackStatus.COASTING,
+                    since_seen_s=(i - 29) / 30.0)
+        new = _perf(4, u=130.0 - 3.0 * (i - 30), bottom=150.0)
+        ests = eng.step(TrackFrame(i / 30.0, i, 320, 240, (old, new, ball)))
+        assert [e.track_id for e in ests] == [4]
+    assert set(eng.robots) == {4} and eng.robots[4].reliability.g["GoToBall"] >= g["GoToBall"] > 0.0
+    # Two robots both measured in one frame stay two robots.
+    eng.step(TrackFrame(36 / 30.0, 36, 320, 240, (_perf(4, u=112.0, bottom=150.0), _perf(5, u=250.0, bottom=150.0), ball)))
+    assert set(eng.robots) == {4, 5}
+
+
+def test_a_sliver_of_a_performer_is_ranged_by_its_row_not_its_width(modules):
+    """A box a few pixels wide (a robot almost wholly behind something the frame has no box for)
+    is no robot's width: ranged by its lowest row on the floor, not 30 m away."""
+    from robot.camera_model import floor_centre_of
+
+    eng = IntentionEngine(modules)
+    eng.step(TrackFrame(0.0, 0, 320, 240, (_perf(1, u=160.0, bottom=100.0, width=4.0, height=40.0),)))
+    e = eng.memory.get("performer:1")
+    cx, cy = floor_centre_of(160.0, 100.0, eng.field.robot_radius, eng.mount, eng.intr)
+    assert math.hypot(e.x - cx, e.y - cy) < 0.05 and math.hypot(e.x, e.y) < 2.0
+    # A whole body (wide enough for its row) is still ranged by its width.
+    eng.step(TrackFrame(0.1, 1, 320, 240, (_perf(2, u=160.0, bottom=100.0, width=40.0, height=40.0),)))
+    e2 = eng.memory.get("performer:2")
+    assert math.hypot(e2.x, e2.y) == pytest.approx(eng.intr.fx * 2 * eng.field.robot_radius / 40.0, rel=0.02)
+
+
 def test_arrival_states_come_from_the_learned_counts(modules):
     from inference.intention import arrival_states
 

@@ -76,3 +76,32 @@ def test_an_entry_ages_grows_uncertain_and_is_forgotten():
     assert m.get("ball") is None and m.get("blue_goal") is None
     with pytest.raises(ValueError):
         ObjectMemory(memory_s=float("inf"))
+
+
+def test_landmarks_outlive_the_moving_objects_in_memory():
+    """A name with its own lifetime (the goals and teammates, which stand still) is kept that
+    long; the rest are forgotten after memory_s. Bad lifetimes are refused."""
+    mem = ObjectMemory(10.0, lifetimes={"blue_goal": 30.0})
+    mem.observe("blue_goal", 3.0, 0.0)
+    mem.observe("ball", 1.0, 0.0)
+    for _ in range(15):
+        mem.advance(ZERO, 1.0)
+    assert mem.get("ball") is None and mem.get("blue_goal") is not None
+    for _ in range(16):
+        mem.advance(ZERO, 1.0)
+    assert mem.get("blue_goal") is None
+    with pytest.raises(ValueError):
+        ObjectMemory(10.0, lifetimes={"blue_goal": float("nan")})
+
+
+def test_the_engine_remembers_goals_and_teammates_longer_than_the_ball():
+    from inference.artifact import load_artifact
+    from inference.intention import LANDMARKS, IntentionEngine
+
+    modules = load_artifact()
+
+    eng = IntentionEngine(modules, memory_s=10.0, landmark_memory_s=30.0)
+    assert all(eng.memory.lifetimes[n] == 30.0 for n in LANDMARKS) and "ball" not in eng.memory.lifetimes
+    assert IntentionEngine(modules, memory_s=40.0, landmark_memory_s=30.0).memory.lifetimes["blue_goal"] == 40.0
+    with pytest.raises(ValueError):
+        IntentionEngine(modules, landmark_memory_s=-1.0)
