@@ -624,7 +624,8 @@ class MethodResult:
 class PerformerResult:
     """One performer of a trial: its robot name, truth, per-method result, and whether its last
     phase's task was achieved (a shot or pass: it then stands and its answers stop counting; a
-    go-to task: it arrived, by the module's own reward event, and the demonstration goes on)."""
+    go-to task: it arrived, by the module's own reward event, then stands, and the
+    demonstration goes on)."""
 
     robot: str
     truth: str
@@ -784,7 +785,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     perception = Perception(cfg.perception.colors, intr, noise_px=scenario.detection_px * noise_scale,
                             drop_rate=drops, rng=np_rng, robot_size=robot_size_of(cfg))
     engine = IntentionEngine(modules, beta=cfg.inference.beta, mount=mount, intr=intr,
-                             memory_s=cfg.inference.memory_s, stall_s=cfg.inference.stall_s,
+                             memory_s=cfg.inference.memory_s, landmark_memory_s=cfg.inference.landmark_memory_s,
+                             stall_s=cfg.inference.stall_s,
                              heading_mode=cfg.inference.heading)
     baseline = TransitionBaseline(modules, mount=mount, intr=intr)
     observe = make_observer_controller(intr, mount)
@@ -807,7 +809,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     moved_at: list[float | None] = [None] * len(specs)  # the first move (ground truth, scoring only)
     had_objects = [0] * len(specs)  # frames in which the value method had the truth module's objects
     start_xy = [None] * len(specs)
-    reached = [False] * len(specs)  # a go-to task's arrival (the demonstration goes on)
+    reached = [False] * len(specs)  # a go-to task's arrival (the performer stands; the demonstration goes on)
     cam = None
     if camera == "rendered":
         from sim_backend.sim_camera import RenderedCamera
@@ -833,7 +835,10 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                     moved_at[k] = t
             # The performers act.
             for k, spec in enumerate(specs):
-                if done_at[k] is not None:
+                if done_at[k] is not None or reached[k]:
+                    # a task achieved is over: a shot or pass, and a go-to that arrived (its
+                    # behaviour ends at its own reward event; driving on, a learned GoToBall
+                    # pushes the ball along and shows another behaviour)
                     world.set_robot_twist(robots[k], Twist())
                     continue
                 ph = spec.phase_at(t)
