@@ -17,7 +17,13 @@ Rules, in order:
    (a still camera gives steadier tracks); else turn toward the window's centre.
 3. **Performer lost but remembered**: turn toward where it was last seen (its remembered bearing,
    moved by the observer's own motion).
-4. **Never seen, or not where remembered**: after ``search_delay_s`` (a performer in the image
+4. **Lost behind a nearer body**: a performer lost where a remembered body nearer to the
+   observer (a teammate, another performer) covers its bearing (their angular half-widths, from
+   ``body_radius_m``, overlap) is looked for around that body: the observer turns toward it and
+   steps sideways, to the side the performer was on, at ``max_speed`` (on its leash, behind
+   keeping clear), for up to ``hidden_s``; parallax moves the nearer body across the image
+   faster than the farther performer.
+5. **Never seen, or not where remembered**: after ``search_delay_s`` (a performer in the image
    may not have a confirmed track yet), sweep, turning at ``sweep_rate`` toward the side it was
    last seen on (else left).
 """
@@ -42,8 +48,8 @@ def _clamp(x: float, lim: float) -> float:
 
 @dataclass(frozen=True)
 class WatchDecision:
-    """A command and why: ``twist`` (EgoMotion), ``mode`` ("watch", "reacquire", "sweep"),
-    ``target`` (the bearing turned toward, rad, None when not turning to a target)."""
+    """A command and why: ``twist`` (EgoMotion), ``mode`` ("watch", "reacquire", "look_around",
+    "sweep"), ``target`` (the bearing turned toward, rad, None when not turning to a target)."""
 
     twist: EgoMotion
     mode: str
@@ -59,7 +65,7 @@ class WatchController:
     def __init__(self, hfov: float, max_turn: float = 1.2, gain: float = 2.5, margin_rad: float = 0.15,
                  sweep_rate: float = 0.9, clearance_m: float = 0.75, max_speed: float = 0.25,
                  leash_m: float = 0.5, lost_s: float = 1.0, centre_deadband: float = math.radians(10.0),
-                 search_delay_s: float = 0.5):
+                 search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0):
         self.hfov = float(hfov)
         self.max_turn, self.gain, self.margin = float(max_turn), float(gain), float(margin_rad)
         self.sweep_rate = float(sweep_rate)
@@ -67,6 +73,7 @@ class WatchController:
         self.lost_s = float(lost_s)
         self.centre_deadband = float(centre_deadband)
         self.search_delay_s = float(search_delay_s)
+        self.body_radius_m, self.hidden_s = float(body_radius_m), float(hidden_s)
         self._unseen_s = 0.0
         self._dt = 0.0
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
@@ -128,8 +135,9 @@ class WatchController:
         still unknown."""
         perf = [(k, e) for k, e in memory.entries.items() if k.startswith("performer")]
         wz, mode, target = 0.0, "sweep", None
+        step = None  # sideways step (vx, vy) around a body hiding the performer
         if perf:
-            _, p = min(perf, key=lambda ke: ke[1].age)
+            key, p = min(perf, key=lambda ke: ke[1].age)
             if p.seen:
                 mode = "watch"
                 others = [memory.entries[n].bearing for n in focus if n in memory.entries] + list(ahead)
@@ -145,6 +153,9 @@ class WatchController:
                         target = (min(got) + max(got)) / 2.0
                 wz = 0.0 if target is None else self.gain * target
                 self._sweep_sign = 1.0 if p.bearing >= 0.0 else -1.0
+            elif p.age <= self.hidden_s and (step := self._around(memory, key, p)) is not None:
+                mode, target = "look_around", p.bearing
+                wz = self.gain * p.bearing
             elif p.age <= self.lost_s or abs(p.bearing) > self.hfov / 4.0:
                 mode, target = "reacquire", p.bearing
                 wz = self.gain * p.bearing
@@ -158,9 +169,41 @@ class WatchController:
             self._unseen_s = 0.0
         wz = _clamp(wz, self.max_turn)
         vx, vy = self._keep_clear(memory)
+        if step is not None and vx == 0.0 and vy == 0.0:
+            vx, vy = self._leashed(*step)
         self._last = EgoMotion(vx, vy, wz)
         self.last = WatchDecision(self._last, mode, target)
         return self.last
+
+    def _around(self, memory: ObjectMemory, key: str, p) -> tuple[float, float] | None:
+        """The sideways step (vx, vy m/s, robot frame) that looks around the nearest remembered
+        body covering the lost performer ``p`` (memory key ``key``), or None when none does."""
+        def half(d: float) -> float:
+            return math.asin(min(1.0, self.body_radius_m / d)) if d > 1e-6 else math.pi / 2.0
+
+        best = None
+        for k, e in memory.entries.items():
+            if k == key or not (k.startswith("performer") or k in BODIES[1:]):
+                continue
+            d = e.distance
+            if d >= p.distance or d <= 1e-6:
+                continue
+            gap = _wrap(p.bearing - e.bearing)
+            if abs(gap) < half(d) + half(p.distance) and (best is None or d < best[0]):
+                best = (d, e, gap)
+        if best is None:
+            return None
+        _, e, gap = best
+        side = 1.0 if gap >= 0.0 else -1.0  # the side of the body the performer was on
+        b = e.bearing
+        return -side * math.sin(b) * self.max_speed, side * math.cos(b) * self.max_speed
+
+    def _leashed(self, vx: float, vy: float) -> tuple[float, float]:
+        """(vx, vy) unless it takes the observer farther than ``leash_m`` from home."""
+        hx, hy = self._home
+        if math.hypot(hx, hy) >= self.leash_m and (vx * -hx + vy * -hy) > 0.0:
+            return 0.0, 0.0
+        return vx, vy
 
     def _fit(self, perf_b: float, others: list[float]) -> list[float]:
         """The performer's bearing and the others that fit in one window with it (farthest from
@@ -190,8 +233,4 @@ class WatchController:
             return 0.0, 0.0
         vx, vy = vx / n * self.max_speed * min(1.0, n), vy / n * self.max_speed * min(1.0, n)
         # The leash: no translation that takes the observer farther than leash_m from home.
-        hx, hy = self._home
-        away = math.hypot(hx, hy)
-        if away >= self.leash_m and (vx * -hx + vy * -hy) > 0.0:
-            return 0.0, 0.0
-        return vx, vy
+        return self._leashed(vx, vy)

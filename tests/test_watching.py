@@ -82,3 +82,36 @@ def test_frames_the_ground_ahead_of_the_performer_while_an_object_is_unknown():
     assert d.mode == "watch" and 0.0 < d.twist.wz <= w.max_turn
     # Heading unknown (it has not moved yet): nothing ahead to frame.
     assert w.ahead_bearings(_Estimator(None, (2.0, 0.0))) == ()
+
+
+def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
+    """The performer vanished where a nearer teammate covers its bearing: the observer turns to
+    it and steps sideways to the side the performer was on (parallax opens the gap), bounded and
+    on its leash; a performer lost where nothing covers it is only turned to."""
+    from inference.memory import ZERO
+
+    for perf_y, sign in ((0.15, 1.0), (-0.15, -1.0)):
+        w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+        m = _mem(performer_1=(4.0, perf_y), teammate2=(1.3, 0.0))
+        m.advance(ZERO, 0.1)  # neither seen this frame: remembered
+        m.observe("teammate2", 1.3, 0.0)  # the teammate is in view, the performer is not
+        d = w.command(m)
+        assert d.mode == "look_around"
+        assert d.twist.vy * sign > 0.0 and math.hypot(d.twist.vx, d.twist.vy) <= 0.25 + 1e-9
+        # on its leash: once 0.5 m from home it steps no farther
+        w.moved(EgoMotion(0.0, d.twist.vy, 0.0), 2.5)
+        assert math.hypot(*w._home) >= 0.5
+        d = w.command(m)
+        assert d.mode == "look_around" and d.twist.vy == 0.0
+    # nothing covers its bearing: reacquire, no step
+    w = WatchController(HFOV)
+    m = _mem(performer_1=(4.0, 1.5), teammate2=(1.3, 0.0))
+    m.advance(ZERO, 0.1)
+    d = w.command(m)
+    assert d.mode == "reacquire" and d.twist.vx == 0.0 and d.twist.vy == 0.0
+    # a teammate nearer than the clearance: keeping clear comes first
+    w = WatchController(HFOV, clearance_m=0.75)
+    m = _mem(performer_1=(4.0, 0.1), teammate2=(0.5, 0.0))
+    m.advance(ZERO, 0.1)
+    d = w.command(m)
+    assert d.twist.vx < 0.0  # straight away from the teammate
