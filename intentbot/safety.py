@@ -366,7 +366,7 @@ class BaseArbiter:
 
     def on_watch_command(self, twist: Twist, mode: str = "watch") -> bool:
         """The watching controller's command for now (robot frame, m/s and rad/s; ``mode``: its
-        rule, e.g. "watch", "reacquire", "sweep"). Clamped to the watch limits; a non-finite one
+        rule, e.g. "watch", "reacquire", "look_around", "sweep"). Clamped to the watch limits; a non-finite one
         is counted (``rejected_watch``) and dropped. Returns whether it was taken."""
         vals = (getattr(twist, "vx", None), getattr(twist, "vy", None), getattr(twist, "wz", None))
         ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals)
