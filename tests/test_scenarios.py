@@ -207,3 +207,34 @@ def test_shipped_additions_load():
                            ("change_of_mind_yellow", 1, "ShootYellow"), ("two_performers", 2, "ShootBlue")):
         sc = load_scenario(SCENARIO_DIR / f"{stem}.toml")
         assert len(sc.performers) == n and sc.truth == truth
+
+
+@pytest.mark.timeout(120)
+def test_a_performer_that_reached_the_ball_stands_and_the_demonstration_goes_on():
+    """Reaching the ball ends a GoToBall performer's behaviour: it stands from then on (driving
+    on it would push the ball along, a dribble). The demonstration goes on to its end."""
+    import math
+
+    from intentbot.experiments.learning_env import task_outcome
+    from intentbot.experiments.scenario import run_trial
+
+    sc = scenario_from_dict({
+        "name": "reach", "truth": "GoToBall", "duration_s": 6.0,
+        "performer": {"controller": "learned:GoToBall", "start": {"x": 0.9, "y": 0.0, "heading_deg": 180.0}},
+        "ball": {"start": {"x": 0.0, "y": 0.0}},
+        "observer": {"start": {"x": 2.6, "y": 0.6, "heading_deg": -165.0}},
+    })
+    arrived, after = [], []
+
+    def probe(state, tracks, engine, baseline):
+        if not arrived and task_outcome(engine.modules.spec("GoToBall"), state, "performer") == "success":
+            arrived.append((state.time, state.robots["performer"], state.ball))
+        elif arrived:
+            after.append((state.time, state.robots["performer"], state.ball))
+
+    r = run_trial(sc, 0, camera="geometric", probe=probe)
+    assert arrived and r.task_done and after and after[-1][0] > arrived[0][0] + 2.0  # it goes on
+    # a frame or two to stop, then neither it nor the ball moves
+    for _, p, b in after[10:]:
+        assert math.hypot(p.x - after[10][1].x, p.y - after[10][1].y) < 0.02
+        assert math.hypot(b[0] - after[10][2][0], b[1] - after[10][2][1]) < 0.02

@@ -624,8 +624,8 @@ class MethodResult:
 class PerformerResult:
     """One performer of a trial: its robot name, truth, per-method result, and whether its last
     phase's task was achieved (a shot or pass: it then stands and its answers stop counting; a
-    go-to task: it arrived, by the module's own reward event, then stands, and the
-    demonstration goes on)."""
+    go-to task: it arrived, by the module's own reward event, and the demonstration goes on;
+    at the ball it stands from then on)."""
 
     robot: str
     truth: str
@@ -809,7 +809,12 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     moved_at: list[float | None] = [None] * len(specs)  # the first move (ground truth, scoring only)
     had_objects = [0] * len(specs)  # frames in which the value method had the truth module's objects
     start_xy = [None] * len(specs)
-    reached = [False] * len(specs)  # a go-to task's arrival (the performer stands; the demonstration goes on)
+    reached = [False] * len(specs)  # a go-to task's arrival (the demonstration goes on)
+    # A performer that reached the BALL stands from then on: driving on, it would push the ball
+    # along (the learned GoToBall does), which is a dribble, another behaviour. One that reached
+    # a goal drives on as its controller will: that moves nothing but itself, at its goal.
+    stands = [spec.truth in _ARRIVALS and modules.spec(spec.truth).reward.get("event") == "ball_reached"
+              for spec in specs]
     cam = None
     if camera == "rendered":
         from sim_backend.sim_camera import RenderedCamera
@@ -835,10 +840,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                     moved_at[k] = t
             # The performers act.
             for k, spec in enumerate(specs):
-                if done_at[k] is not None or reached[k]:
-                    # a task achieved is over: a shot or pass, and a go-to that arrived (its
-                    # behaviour ends at its own reward event; driving on, a learned GoToBall
-                    # pushes the ball along and shows another behaviour)
+                if done_at[k] is not None or (reached[k] and stands[k]):
                     world.set_robot_twist(robots[k], Twist())
                     continue
                 ph = spec.phase_at(t)
