@@ -152,12 +152,15 @@ def pixel_to_floor(u: float, v: float, mount: CameraMount, intr: Intrinsics) -> 
     None when the pixel looks at or above the horizon. Used by the floor-plane tracker, the
     coordinate-transformation baseline, and (through :func:`floor_centre_of`) to size robots seen
     side by side or partly hidden, whose widths do not range them."""
-    ray_cam = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
-    ray_robot = camera_rotation_from_robot(mount.pitch).T @ ray_cam
-    if ray_robot[2] >= -1e-9:
+    # The pixel's ray in the robot frame: camera_rotation_from_robot(pitch).T applied to
+    # ((u - cx) / fx, (v - cy) / fy, 1), written out (called per blob and per sighting).
+    c, s = math.cos(mount.pitch), math.sin(mount.pitch)
+    right, down = (u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy
+    rx, ry, rz = c - down * s, -right, -down * c - s
+    if rz >= -1e-9:
         return None
-    t = mount.height / -ray_robot[2]
-    return (mount.forward + t * ray_robot[0], t * ray_robot[1])
+    t = mount.height / -rz
+    return (mount.forward + t * rx, t * ry)
 
 
 def floor_centre_of(u: float, bottom: float, radius: float, mount: CameraMount,

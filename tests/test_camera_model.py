@@ -59,3 +59,15 @@ def test_scaled_intrinsics_keep_the_field_of_view():
     big = INTR.scaled(640, 480)
     assert 2 * math.degrees(math.atan2(320, big.fx)) == pytest.approx(60.0)
     assert (big.cx, big.cy) == (319.5, 239.5)
+
+
+@given(x=st.floats(0.8, 6.0), y=st.floats(-1.5, 1.5), forward=st.floats(-0.1, 0.2), height=st.floats(0.15, 0.8),
+       pitch=st.floats(0.05, 0.6))
+@settings(max_examples=200, deadline=None)
+def test_floor_back_projection_inverts_projection_on_any_mount(x, y, forward, height, pitch):
+    mount = CameraMount(forward=forward, height=height, pitch=pitch)
+    uv, _ = project_field_points(np.array([[x, y, 0.0]]), 0.0, 0.0, 0.0, mount, INTR)
+    if not np.isfinite(uv).all():
+        return  # behind the camera
+    back = pixel_to_floor(uv[0, 0], uv[0, 1], mount, INTR)
+    assert back is not None and back == pytest.approx((x, y), rel=1e-6, abs=1e-6)
