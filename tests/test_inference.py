@@ -108,8 +108,9 @@ def test_objects_out_of_view_are_remembered_and_moved_by_the_observers_turning(m
     assert eng.memory.get("ball") is None
 
 
-@pytest.mark.timeout(20)
-def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
+def _watched_for_a_second(modules):
+    """An engine that watched performer track 1 cross the image toward the ball for 1 s (30
+    frames): (engine, the ball's track, the reliabilities it reached)."""
     eng = IntentionEngine(modules)
     # the ball's box never meets the performer's (a nearer ball beside it would hide part of it)
     ball = Track(9, "ball", TrackStatus.CONFIRMED, 80.0, 150.0, 160.0, 22.0, 22.0)
@@ -117,6 +118,12 @@ def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
         eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
     g = dict(eng.robots[1].reliability.g)
     assert max(g.values()) > 0.0
+    return eng, ball, g
+
+
+@pytest.mark.timeout(20)
+def test_a_performer_reborn_under_a_new_track_keeps_its_reliabilities(modules):
+    eng, ball, g = _watched_for_a_second(modules)
     for i in range(30, 40):  # lost for a third of a second
         eng.step(TrackFrame(i / 30.0, i, 320, 240, (ball,)))
     (est,) = eng.step(TrackFrame(40 / 30.0, 40, 320, 240, (_perf(7, u=130.0, bottom=150.0), ball)))
@@ -128,12 +135,7 @@ def test_a_new_track_measured_where_the_old_one_only_coasts_takes_its_robot_over
     """The tracker may give a robot a second track while the first coasts on its prediction (the
     observer turned fast, the detection jumped out of the old track's gate): the new track is
     the same robot, reliabilities kept, and the old one's coasting frames are ignored."""
-    eng = IntentionEngine(modules)
-    ball = Track(9, "ball", TrackStatus.CONFIRMED, 80.0, 150.0, 160.0, 22.0, 22.0)
-    for i in range(30):
-        eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, u=220.0 - 3.0 * i, bottom=150.0), ball)))
-    g = dict(eng.robots[1].reliability.g)
-    assert max(g.values()) > 0.0
+    eng, ball, g = _watched_for_a_second(modules)
     for i in range(30, 36):  # the old track coasts on to the right, a new one is measured
         old = _perf(1, u=133.0 + 4.0 * (i - 29), bottom=150.0, status=TrackStatus.COASTING,
                     since_seen_s=(i - 29) / 30.0)
