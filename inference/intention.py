@@ -359,7 +359,7 @@ class IntentionEngine:
         self.memory = ObjectMemory(self.memory_s, growth=MEMORY_GROWTH, default_growth=0.5,
                                    lifetimes=dict.fromkeys(LANDMARKS, max(landmark_s, self.memory_s)))
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
-        self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden by a nearer object
+        self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden, or a sliver
         self.max_robots = max_robots
         self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
         # The "unchanged" band on dV, a fraction of each module's value range (interp mode: V is
@@ -547,6 +547,7 @@ class IntentionEngine:
         if self._owner == best:
             self._owner = perf.track_id
         if best in self._whole:
+            self._whole.discard(best)
             self._whole.add(perf.track_id)
         self.robots[perf.track_id] = robot
         return robot

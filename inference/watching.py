@@ -36,6 +36,9 @@ from inference.memory import EgoMotion, ObjectMemory, displacement
 
 #: Memory keys of the bodies the observer keeps clear of (besides every performer).
 BODIES = ("ball", "teammate1", "teammate2")
+#: Memory keys of the bodies that may hide a performer (besides every other performer; the ball
+#: is too small to hide a robot).
+SCREENS = ("teammate1", "teammate2")
 
 
 def _wrap(a: float) -> float:
@@ -183,7 +186,7 @@ class WatchController:
 
         best = None
         for k, e in memory.entries.items():
-            if k == key or not (k.startswith("performer") or k in BODIES[1:]):
+            if k == key or not (k.startswith("performer") or k in SCREENS):
                 continue
             d = e.distance
             if d >= p.distance or d <= 1e-6:
