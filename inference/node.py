@@ -40,7 +40,7 @@ class IntentionNode:
 
     def __init__(self, session, robot_id: str, modules, *, mount=None, intr=None, beta: float = 0.1,
                  methods=("value", "transition"), queue_size: int = 8, memory_s: float = 10.0, stall_s: float = 1.0,
-                 heading_mode: str = "module"):
+                 heading_mode: str = "module", landmark_memory_s: float | None = None):
         from inference.baseline import TransitionBaseline
         from inference.intention import IntentionEngine
 
@@ -51,7 +51,8 @@ class IntentionNode:
             # The observer's own motion comes with each tracks frame (``frame.ego``, measured by
             # the robot that took it), so a replay of the recorded tracks sees the same input.
             self.engines["value"] = IntentionEngine(modules, beta=beta, mount=mount, intr=intr, memory_s=memory_s,
-                                                   stall_s=stall_s, heading_mode=heading_mode)
+                                                   landmark_memory_s=landmark_memory_s, stall_s=stall_s,
+                                                   heading_mode=heading_mode)
         if "transition" in methods:
             self.engines["transition"] = TransitionBaseline(modules, mount=mount, intr=intr)
         if not self.engines:
