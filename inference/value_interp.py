@@ -86,7 +86,6 @@ class ValueInterpolator:
             place.append(p)
             p *= v.n_values
         self.place = tuple(reversed(place))
-        self._n_values = tuple(v.n_values for v in self.vars)
 
     def value(self, view: SelfView) -> float | None:
         """Interpolated V (see the module docstring) of the module's state in ``view``."""
@@ -99,7 +98,7 @@ class ValueInterpolator:
         :func:`inference.modules.variable_value`), V as :meth:`value`."""
         state = 0
         corners = [(1.0, 0)]  # (weight, table index) of the interpolation cell's corners so far
-        for var, c, n, pl in zip(self.vars, self.centres, self._n_values, self.place):
+        for var, c, pl in zip(self.vars, self.centres, self.place):
             x = continuous_value(var, view) if c else None
             if x is None:
                 idx = var.out_value if c else variable_value(var, view)
@@ -117,7 +116,7 @@ class ValueInterpolator:
                     (k0, w0), (k1, w1) = axis
                     o0, o1 = k0 * pl, k1 * pl
                     corners = [(w * w0, s + o0) for w, s in corners] + [(w * w1, s + o1) for w, s in corners]
-            state = state * n + idx
+            state += idx * pl  # the same mixed-radix place values as the table's corners
         num = den = 0.0
         table = self.table
         for w, s in corners:
