@@ -143,6 +143,8 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
 #: A value state from which the module's task was achieved in at least this share of its learned
 #: transitions (and seen at least ARRIVAL_MIN_VISITS times) is one where the performer has arrived.
 ARRIVAL_SHARE = 0.05
+#: Reward events achieved by where the performer itself stands (the go-to modules).
+SELF_ARRIVALS = ("ball_reached", "at_goal")
 ARRIVAL_MIN_VISITS = 20
 
 
@@ -333,7 +335,11 @@ class IntentionEngine:
         self.stall_after = (max(1, int(round(stall_s / evidence_period_s))) if (stall_s > 0.0 and value_mode == "interp"
                                                                               and evidence_period_s > 0.0) else 0)
         self.stall_beta = float(stall_beta)
-        self.arrival = {n: arrival_states(modules, n) for n in self.names}
+        # Where a module's task is achieved by the performer standing there: its arrival states.
+        # A shot's or pass's "arrival" (ball at the feet, lined up) only launches the task, which
+        # the ball achieves: standing there is no exemption from the stall.
+        self.arrival = {n: (arrival_states(modules, n) if self.specs[n].reward.get("event") in SELF_ARRIVALS
+                            else frozenset()) for n in self.names}
         self.value_mode = value_mode
         self.evidence_period_s = float(evidence_period_s) if value_mode == "interp" else 0.0
         self.beta = beta

@@ -66,7 +66,7 @@ class WatchController:
     there any more: sweep."""
 
     def __init__(self, hfov: float, max_turn: float = 1.2, gain: float = 2.5, margin_rad: float = 0.15,
-                 sweep_rate: float = 0.9, clearance_m: float = 0.75, max_speed: float = 0.25,
+                 sweep_rate: float = 1.2, clearance_m: float = 0.75, max_speed: float = 0.25,
                  leash_m: float = 0.5, lost_s: float = 1.0, centre_deadband: float = math.radians(10.0),
                  search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0):
         self.hfov = float(hfov)

@@ -183,6 +183,19 @@ def test_arrival_states_come_from_the_learned_counts(modules):
     assert arrival_states(NoCounts(), "GoToBall") == frozenset()
 
 
+def test_only_a_task_achieved_where_the_performer_stands_spares_its_arrival_from_the_stall(modules):
+    from inference.intention import SELF_ARRIVALS, arrival_states
+
+    eng = IntentionEngine(modules)
+    for name in modules.names:
+        event = modules.spec(name).reward["event"]
+        if event in SELF_ARRIVALS:  # GoToBall, GoToYellow, GoToBlue: standing there IS the task
+            assert eng.arrival[name] == arrival_states(modules, name) != frozenset()
+        else:  # a shot or pass lined up at the ball has only launched its task; the ball achieves it
+            assert event in ("ball_in_goal", "ball_at_teammate") and eng.arrival[name] == frozenset()
+    assert {n for n in modules.names if eng.arrival[n]} == {"GoToBall", "GoToYellow", "GoToBlue"}
+
+
 def test_bad_stall_parameters_are_refused_when_the_engine_is_built(modules):
     # Refused up front: the reliabilities are made when a performer is first seen, inside
     # step(), which must never raise.

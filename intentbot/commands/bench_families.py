@@ -72,7 +72,8 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
                 groups.setdefault(of(demos[k]), []).append(results[k].methods["value"].success)
             entry[key] = {g: {"successes": sum(v), "trials": len(v)} for g, v in sorted(groups.items())}
         # Where the observer physically could not see what the truth needs: the demonstrations in
-        # which it never had every object of the truth's module (counted, never dropped).
+        # which it never had every object of the truth's module with the performer in view while
+        # the task was under way (a go-to: before the arrival), counted, never dropped.
         blind = [k for k in ks if results[k].performers and results[k].performers[0].evidence_share == 0.0]
         entry["never_had_objects"] = {"trials": len(blind), "share": round(len(blind) / len(ks), 4) if ks else 0.0,
                                       "successes": sum(results[k].methods["value"].success for k in blind)}

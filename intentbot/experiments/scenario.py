@@ -631,9 +631,11 @@ class PerformerResult:
     truth: str
     methods: dict[str, MethodResult]
     task_done: bool
-    #: Share of the frames in which the proposed method had (seen or remembered) every object of
-    #: the truth's module, with the performer's heading known: 0 = the observer never had what it
-    #: needs. None for truth "none".
+    #: Share of the frames while the task was under way (a go-to task: until the performer arrived;
+    #: after that it stands, which shows nothing of where it went) in which the proposed method
+    #: had (seen or remembered) every object of the truth's module with the performer in view:
+    #: 0 = the observer never saw the performer pursue it with what it needs. None for truth
+    #: "none".
     evidence_share: float | None = None
 
 
@@ -807,7 +809,11 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     observer_cmd = None  # the observer's own twist since the last frame: its odometry (None before the first)
     done_at: list[float | None] = [None] * len(specs)
     moved_at: list[float | None] = [None] * len(specs)  # the first move (ground truth, scoring only)
-    had_objects = [0] * len(specs)  # frames in which the value method had the truth module's objects
+    # Frames while the task is under way (before a go-to's arrival), and of those the frames in
+    # which the value method had the truth module's objects: after a go-to's arrival the
+    # performer stands, which shows nothing of where it was going.
+    task_frames = [0] * len(specs)
+    had_objects = [0] * len(specs)
     start_xy = [None] * len(specs)
     reached = [False] * len(specs)  # a go-to task's arrival (the demonstration goes on)
     # A performer that reached the BALL stands from then on: driving on, it would push the ball
@@ -865,8 +871,10 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                     e = believed_estimate(e, last_est[k][m], t, engine.forget_after_s)
                     last_est[k][m] = e
                     answers[k][m].append(e.intention if e else None)
-                    if m == "value" and e is not None and e.track_id in engine.robots and specs[k].truth in engine.objects:
-                        had_objects[k] += engine.objects[specs[k].truth] <= engine.robots[e.track_id].estimator.last_observed
+                    if m == "value" and not reached[k]:
+                        task_frames[k] += 1
+                        if e is not None and e.track_id in engine.robots and specs[k].truth in engine.objects:
+                            had_objects[k] += engine.objects[specs[k].truth] <= engine.robots[e.track_id].estimator.last_observed
             if series is not None and done_at[0] is None:
                 value = last_est[0]["value"]
                 series["t"].append(t)
@@ -903,7 +911,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
             published = getattr(last_est[k][m], "probabilities", None)
             r.probabilities_published = isinstance(published, dict) and bool(published)
             per[m] = r
-        share = (round(had_objects[k] / len(times[k]), 4) if times[k] else 0.0) if spec.truth in engine.objects else None
+        share = (round(had_objects[k] / task_frames[k], 4) if task_frames[k] else 0.0) if spec.truth in engine.objects else None
         results.append(PerformerResult(robots[k], spec.truth, per, done_at[k] is not None or reached[k], share))
     dropped = {"value": dict(engine.dropped), "transition": dict(baseline.dropped)}
     all_times = [x for ts in times for x in ts]
