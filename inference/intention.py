@@ -145,6 +145,10 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
 ARRIVAL_SHARE = 0.05
 #: Reward events achieved by where the performer itself stands (the go-to modules).
 SELF_ARRIVALS = ("ball_reached", "at_goal")
+#: A performer at the ball's arrival states that has moved the ball this far (m) from where it
+#: lay when the performer arrived is no longer standing at an achieved "go to the ball": it
+#: dribbles, which is another task.
+ARRIVAL_BALL_MOVED_M = 0.3
 ARRIVAL_MIN_VISITS = 20
 
 
@@ -189,6 +193,10 @@ class _Robot:
         #: The ball (odometry frame, m) as it counts for this performer while another one owns
         #: it (see IntentionEngine._points_for); None while it is not held.
         self.ball_held: tuple[float, float] | None = None
+        #: The ball (odometry frame, m) in this frame, when known (None: not).
+        self.ball_now: tuple[float, float] | None = None
+        #: Where the ball was when each ball module's arrival began (odometry frame, m).
+        self.arrival_ball: dict[str, tuple[float, float] | None] = {n: None for n in engine.names}
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
 
@@ -642,6 +650,8 @@ class IntentionEngine:
                     robot.acc[name][1] += 1
         else:
             evidence = dict.fromkeys(self.names, False)
+        ball = points.get(BALL)
+        robot.ball_now = None if ball is None else self._odom(ball)
         values = dict(robot.v_now)
         if not interp:
             # Section 2.4 frame by frame; only modules that got evidence this frame may move g.
@@ -735,5 +745,21 @@ class IntentionEngine:
             means[n] = total / k if k else None
             robot.acc[n] = [0.0, 0]
         robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
-        arrived = {n: robot.state[n] in self.arrival[n] for n in self.names}
+        arrived = {n: self._arrived(robot, n) for n in self.names}
         return robot.reliability.update(means, arrived)
+
+    def _arrived(self, robot: _Robot, name: str) -> bool:
+        """Whether the performer stands where module ``name``'s task is achieved: in one of its
+        arrival states and, for a module of the ball, with the ball still within
+        ``ARRIVAL_BALL_MOVED_M`` of where it lay when that arrival began (a performer that goes
+        on to move the ball dribbles: another task, and no arrival spares it the stall)."""
+        if robot.state[name] not in self.arrival[name]:
+            robot.arrival_ball[name] = None
+            return False
+        if BALL not in self.objects[name] or robot.ball_now is None:
+            return True
+        start = robot.arrival_ball[name]
+        if start is None:
+            robot.arrival_ball[name] = robot.ball_now
+            return True
+        return math.hypot(robot.ball_now[0] - start[0], robot.ball_now[1] - start[1]) <= ARRIVAL_BALL_MOVED_M

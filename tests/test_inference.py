@@ -196,6 +196,30 @@ def test_only_a_task_achieved_where_the_performer_stands_spares_its_arrival_from
     assert {n for n in modules.names if eng.arrival[n]} == {"GoToBall", "GoToYellow", "GoToBlue"}
 
 
+def test_a_performer_that_moves_the_ball_on_from_its_arrival_has_not_arrived(modules):
+    from inference.intention import ARRIVAL_BALL_MOVED_M, _Robot
+
+    eng = IntentionEngine(modules)
+    robot = _Robot(eng)
+    (at_ball,) = eng.arrival["GoToBall"]
+    robot.state["GoToBall"] = at_ball
+    robot.ball_now = (1.0, 0.5)
+    assert eng._arrived(robot, "GoToBall")  # arrived: the ball lies where it was
+    robot.ball_now = (1.0 + 0.8 * ARRIVAL_BALL_MOVED_M, 0.5)
+    assert eng._arrived(robot, "GoToBall")  # nudged on arrival: still there
+    robot.ball_now = (1.0 + 1.5 * ARRIVAL_BALL_MOVED_M, 0.5)
+    assert not eng._arrived(robot, "GoToBall")  # it dribbles the ball on: another task
+    robot.state["GoToBall"] = None  # leaves the arrival; a new one starts where the ball is then
+    assert not eng._arrived(robot, "GoToBall")
+    robot.state["GoToBall"] = at_ball
+    assert eng._arrived(robot, "GoToBall")
+    # A goal's arrival knows nothing of the ball.
+    (at_goal, *_) = sorted(eng.arrival["GoToYellow"])
+    robot.state["GoToYellow"] = at_goal
+    robot.ball_now = (9.0, 9.0)
+    assert eng._arrived(robot, "GoToYellow")
+
+
 def test_bad_stall_parameters_are_refused_when_the_engine_is_built(modules):
     # Refused up front: the reliabilities are made when a performer is first seen, inside
     # step(), which must never raise.
