@@ -42,9 +42,11 @@ performer-coloured track id each):
    objects the observer did not see during a whole period gets no evidence (g unchanged). A
    STALL costs g: while neither a module nor a part of its task (a module whose objects are
    among its own: ``related``) raised its mean V over the last ``stall_s`` (2 s) of periods with
-   evidence above its mean over the ``stall_s`` before (no net progress), and its accepted
-   value state is not one of its arrival states (:func:`arrival_states`, read from its learned
-   transition counts), it loses ``stall_beta`` (0.1) a period
+   evidence above its mean over the ``stall_s`` before (no net progress), and the performer has
+   not arrived where the module's task is achieved (a go-to module's accepted value state is one
+   of its arrival states, :func:`arrival_states`, read from its learned transition counts, and
+   the ball, for GoToBall, still lies where it did then; a shot or pass is achieved by the ball,
+   never by where the performer stands), it loses ``stall_beta`` (0.1) a period
    (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a task makes
    progress until it arrives, so a shot's g no longer keeps the rises the approach to
    the ball gave it when the performer only went to the ball (docs/method.md has the figures).
@@ -143,13 +145,13 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
 #: A value state from which the module's task was achieved in at least this share of its learned
 #: transitions (and seen at least ARRIVAL_MIN_VISITS times) is one where the performer has arrived.
 ARRIVAL_SHARE = 0.05
+ARRIVAL_MIN_VISITS = 20
 #: Reward events achieved by where the performer itself stands (the go-to modules).
 SELF_ARRIVALS = ("ball_reached", "at_goal")
 #: A performer at the ball's arrival states that has moved the ball this far (m) from where it
 #: lay when the performer arrived is no longer standing at an achieved "go to the ball": it
 #: dribbles, which is another task.
 ARRIVAL_BALL_MOVED_M = 0.3
-ARRIVAL_MIN_VISITS = 20
 
 
 def arrival_states(modules, name: str, share: float = ARRIVAL_SHARE, min_visits: int = ARRIVAL_MIN_VISITS) -> frozenset:
@@ -752,7 +754,8 @@ class IntentionEngine:
         """Whether the performer stands where module ``name``'s task is achieved: in one of its
         arrival states and, for a module of the ball, with the ball still within
         ``ARRIVAL_BALL_MOVED_M`` of where it lay when that arrival began (a performer that goes
-        on to move the ball dribbles: another task, and no arrival spares it the stall)."""
+        on to move the ball dribbles: another task, and no arrival spares it the stall). Records
+        where the ball lay when an arrival begins; called once per evidence period."""
         if robot.state[name] not in self.arrival[name]:
             robot.arrival_ball[name] = None
             return False
