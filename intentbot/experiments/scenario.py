@@ -819,8 +819,9 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     # A performer that reached the BALL stands from then on: driving on, it would push the ball
     # along (the learned GoToBall does), which is a dribble, another behaviour. One that reached
     # a goal drives on as its controller will: that moves nothing but itself, at its goal.
-    stands = [spec.truth in _ARRIVALS and modules.spec(spec.truth).reward.get("event") == "ball_reached"
-              for spec in specs]
+    arrivals = [_is_arrival(modules, spec.truth) for spec in specs]
+    stands = [arrivals[k] and modules.spec(spec.truth).reward.get("event") == "ball_reached"
+              for k, spec in enumerate(specs)]
     cam = None
     if camera == "rendered":
         from sim_backend.sim_camera import RenderedCamera
@@ -890,7 +891,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
                 if done_at[k] is None and spec.phase_at(t) == len(spec.phases) - 1:
                     if _task_done(world, spec.truth, layout):
                         done_at[k] = world.time
-                    elif not reached[k] and spec.truth in _ARRIVALS:
+                    elif not reached[k] and arrivals[k]:
                         reached[k] = _arrived(modules, spec.truth, world, robots[k])
             if all(d is not None and world.time >= d + AFTER_SUCCESS_S for d in done_at):
                 break
@@ -938,8 +939,13 @@ def _main_estimate(ests):
 #: How far (m) a performer's true position must get from its start to count as its first move.
 MOVE_M = 0.05
 
-#: Tasks that are achieved by arriving somewhere: counted as done, but the demonstration goes on.
-_ARRIVALS = ("GoToBall", "GoToYellow", "GoToBlue")
+def _is_arrival(modules, truth: str) -> bool:
+    """Whether ``truth``'s task is achieved by the performer arriving somewhere (its module's
+    reward event is one of :data:`inference.intention.SELF_ARRIVALS`, the engine's one
+    definition): counted as done, but the demonstration goes on."""
+    from inference.intention import SELF_ARRIVALS
+
+    return truth in modules.names and modules.spec(truth).reward.get("event") in SELF_ARRIVALS
 
 
 def _arrived(modules, truth: str, world, robot: str) -> bool:
