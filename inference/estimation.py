@@ -100,7 +100,7 @@ def offset_from_performer(perf: Track, obj: Track, scale: LocalScale, body_radiu
     return lateral, depth
 
 
-def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics) -> float:
+def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics, hidden: bool = False) -> float:
     """Rough distance (m) observer camera -> object centre from the object's apparent size:
     ``fx * D / w`` for a body of known diameter D (the ball: its larger image extent, since a
     sphere partly hidden behind something keeps its diameter in the other direction; a robot or
@@ -111,18 +111,48 @@ def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics) -> f
     only narrows the mouth, so the larger range is the nearer to the truth. A goal cut off by a
     side of the image has lost width but not height: height only. A goal partly hidden behind
     the performer may have lost width too, so the width's range is trusted only up to
-    ``_GOAL_WIDTH_TRUST`` times the height's."""
+    ``_GOAL_WIDTH_TRUST`` times the height's. A goal whose lower edge a nearer body hides
+    (``hidden``, :func:`bottom_hidden`) has lost height, so its height's range is too far; its
+    width's range is too far as well when a side of the image (or the body) cut it, and too near
+    when it is seen obliquely (the box's side adds width): both bound it from above, and the
+    nearer of the two is taken (measured, rendered, a goal 3.2 m away behind a teammate and cut
+    by the image side: 4.4 m by its height, 2.8-13 m by its width as it came into view)."""
     if name in (YELLOW_GOAL, BLUE_GOAL):
         by_height = intr.fy * field.goal_height / max(t.height, 2.0)
-        left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
-        if left <= _EDGE_PX or right >= intr.width - 1 - _EDGE_PX:
-            return by_height
         by_width = intr.fx * field.goal_width / max(t.width, 2.0)
+        if hidden:
+            return min(by_width, by_height)
+        if cut_by_side(t, intr):
+            return by_height
         return max(by_height, min(by_width, _GOAL_WIDTH_TRUST * by_height))
     if name == BALL:
         return intr.fx * 2.0 * field.ball_radius / max(t.width, t.height, 2.0)
     radius = field.teammate_radius if name in (TEAMMATE1, TEAMMATE2) else field.robot_radius
     return intr.fx * 2.0 * radius / max(t.width, 2.0)
+
+
+def cut_by_side(t: Track, intr: Intrinsics) -> bool:
+    """Whether ``t``'s image box reaches a left or right side of the image (it may be cut)."""
+    return t.u - t.width / 2.0 <= _EDGE_PX or t.u + t.width / 2.0 >= intr.width - 1 - _EDGE_PX
+
+
+def bottom_hidden(t: Track, others, edge_px: float = 2.0) -> bool:
+    """Whether a NEARER body hides the whole lower edge of ``t``'s image box (a goal behind a
+    teammate that stands between it and the observer): one of ``others`` (the frame's tracks,
+    :data:`OCCLUDERS`, as fresh as ``t``) spans every column of ``t``'s box (within ``edge_px``),
+    its top row is at or above ``t``'s lowest row (within ``edge_px``) and its own lowest row is
+    below it (it stands nearer on the floor). Only then is no column of ``t`` showing its true
+    lowest row; a body in front of part of the box leaves the rest to bound it."""
+    left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
+    for o in others:
+        if (o is t or o.name not in OCCLUDERS or o.status not in _USABLE
+                or o.since_seen_s > t.since_seen_s + 1e-9):
+            continue
+        ol, orr = o.u - o.width / 2.0, o.u + o.width / 2.0
+        if ol <= left + edge_px and orr >= right - edge_px and o.bottom - o.height <= t.bottom + edge_px \
+                and o.bottom > t.bottom + edge_px:
+            return True
+    return False
 
 
 def _unhidden_column(goal: Track, perf: Track) -> float:
@@ -166,17 +196,17 @@ def _best(tracks: list[Track]) -> Track | None:
 
 
 def observer_point(t: Track, name: str, field: FieldSpec, intr: Intrinsics, mount: CameraMount,
-                   performer: Track | None = None) -> tuple[float, float]:
+                   performer: Track | None = None, hidden: bool = False) -> tuple[float, float]:
     """Rough floor position (m) of an object's centre in the OBSERVER's body frame (+x forward,
-    +y left) from its track: ranged by its apparent size (:func:`apparent_range`) along the
-    bearing of its image column (a goal partly hidden behind ``performer``: the column of the
-    union of both boxes, :func:`_unhidden_column`), the camera ``mount.forward`` ahead of the
-    centre."""
+    +y left) from its track: ranged by its apparent size (:func:`apparent_range`; ``hidden``: its
+    lower edge hidden by a nearer body, :func:`bottom_hidden`) along the bearing of its image
+    column (a goal partly hidden behind ``performer``: the column of the union of both boxes,
+    :func:`_unhidden_column`), the camera ``mount.forward`` ahead of the centre."""
     # The pinhole makes fx * D / w the depth along the optical axis, and an object off the image
     # centre is then thrown inward by cos(bearing) when read as a range along its bearing; the
     # depth reading was measured worse on the geometric Table 2 (seeds 0-19: 85/95/95/100 % vs
     # 95/95/100/100 % for the range along the bearing), so the range is kept along the bearing.
-    z = apparent_range(t, name, field, intr)
+    z = apparent_range(t, name, field, intr, hidden)
     u = _unhidden_column(t, performer) if (performer is not None and name in (YELLOW_GOAL, BLUE_GOAL)) else t.u
     b = azimuth_of_column(u, intr)
     return mount.forward + z * math.cos(b), z * math.sin(b)
@@ -372,7 +402,8 @@ class PerformerViewEstimator:
         for name in SEEN_OBJECTS:
             t = _best(frame.of(name))
             if t is not None:
-                out[name] = observer_point(t, name, self.field, self.intr, self.mount, performer)
+                hidden = name in (YELLOW_GOAL, BLUE_GOAL) and bottom_hidden(t, frame.tracks)
+                out[name] = observer_point(t, name, self.field, self.intr, self.mount, performer, hidden)
         return out
 
     def estimate(self, frame: TrackFrame, performer: Track,

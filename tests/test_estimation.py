@@ -188,6 +188,37 @@ def test_goal_ranged_by_its_width_unless_cut_or_narrowed():
     assert narrowed == pytest.approx(1.15 * by_height)
 
 
+def test_a_goal_whose_lower_edge_a_nearer_teammate_hides_is_ranged_by_the_nearer_of_its_bounds():
+    """As the rendered camera drew it: a goal 3.2 m away, its lower part behind a teammate that
+    stands 0.55 m from the observer, its box cut by the image side. Its height (25 px of 34)
+    alone ranges it at 4.4 m; width and height both bound it from above, and the nearer is
+    taken. A teammate in front of only part of the goal leaves the rest to show its lowest row."""
+    from inference.estimation import apparent_range, bottom_hidden
+
+    intr, field = Intrinsics(), FieldSpec()
+    goal = Track(3, "blue_goal", TrackStatus.CONFIRMED, 261.0, 25.0, 37.0, 117.0, 25.0)  # columns 202.5..319.5
+    mate = Track(4, "teammate1", TrackStatus.CONFIRMED, 261.0, 110.0, 185.0, 123.0, 151.0)  # 199.5..322.5, top 34
+    assert bottom_hidden(goal, [goal, mate])
+    by_height = intr.fy * field.goal_height / 25.0
+    assert by_height > 4.0  # what the height alone says
+    hidden = apparent_range(goal, "blue_goal", field, intr, hidden=True)
+    assert hidden == pytest.approx(min(by_height, intr.fx * field.goal_width / 117.0))
+    assert abs(hidden - 3.2) < abs(by_height - 3.2)
+    assert apparent_range(goal, "blue_goal", field, intr) == pytest.approx(by_height)  # not known hidden: cut, height
+    # The teammate covers only the goal's right half: the left half shows the goal's lowest row.
+    half = Track(4, "teammate1", TrackStatus.CONFIRMED, 290.0, 110.0, 185.0, 60.0, 151.0)
+    assert not bottom_hidden(goal, [half])
+    # A teammate farther than the goal (its lowest row above the goal's) hides nothing of it.
+    far = Track(4, "teammate1", TrackStatus.CONFIRMED, 261.0, 20.0, 30.0, 130.0, 20.0)
+    assert not bottom_hidden(goal, [far])
+    # A teammate whose box lies below the goal's, not touching it, hides nothing either.
+    below = Track(4, "teammate1", TrackStatus.CONFIRMED, 261.0, 110.0, 185.0, 130.0, 100.0)  # top 85
+    assert not bottom_hidden(goal, [below])
+    # A track lost longer ago than the goal's says nothing of this frame.
+    stale = Track(4, "teammate1", TrackStatus.COASTING, 261.0, 110.0, 185.0, 123.0, 151.0, since_seen_s=0.5)
+    assert not bottom_hidden(goal, [stale])
+
+
 def _jittered(fr: TrackFrame, rng, px: float) -> TrackFrame:
     """The frame with Gaussian noise (px) on every track's rows and columns, as detection noise
     puts it on real tracks."""
