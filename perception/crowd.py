@@ -10,6 +10,11 @@ ray through that row meets the floor at the robot's near contact point, its cent
 ``round(width / expected)`` robots (at most what the class allows), cut where each side best
 looks like one robot at its own lowest row (:func:`cut_columns`).
 
+The other way round, a nearer object in front of a robot's middle (a ball before its feet)
+cuts its colour into two pieces, one each side: two pieces of one class whose gap a nearer
+object covers and whose union is narrower than :data:`SPLIT_RATIO` robots are one robot
+(:func:`split_by_nearer`, :func:`one_robot_wide`).
+
 What it cannot do: see a robot mostly hidden behind a nearer one (the blob is not much wider
 than the nearer one; nor does an eye see it), or cut three or more exactly (equal columns).
 The detector never cuts a blob that touches the image border: it may continue outside. Rows and
@@ -51,6 +56,28 @@ def wide_enough_for_several(size: RobotSize, left: int, top: int, width: int, he
     its lowest row: the cheap test before :func:`cut_columns` looks at its pixels."""
     expected = size.expected_width_px(left + (width - 1) / 2.0, float(top + height - 1))
     return expected is not None and width >= SPLIT_RATIO * expected
+
+
+def one_robot_wide(size: RobotSize, left: int, top: int, width: int, height: int) -> bool:
+    """Whether a box (px) is narrower than :data:`SPLIT_RATIO` robots at its lowest row: what
+    the detector keeps as one robot (the complement of :func:`wide_enough_for_several`)."""
+    expected = size.expected_width_px(left + (width - 1) / 2.0, float(top + height - 1))
+    return expected is not None and width < SPLIT_RATIO * expected
+
+
+def split_by_nearer(a, b, nearer, edge_px: int = 2) -> bool:
+    """Whether two boxes ``a`` left of ``b`` (objects with ``left``, ``top``, ``width``,
+    ``height``, px) may be the two sides of ONE body that ``nearer`` stands in front of: the
+    gap between them lies within ``nearer``'s columns (``edge_px`` either side), the two share
+    rows, and ``nearer`` reaches lower in the image than both (it stands nearer on the floor).
+    A ball in front of a robot's middle leaves two coloured pieces, one each side of it."""
+    a_right, b_right = a.left + a.width - 1, b.left + b.width - 1
+    if b.left <= a_right or b.top > a.top + a.height - 1 or a.top > b.top + b.height - 1:
+        return False
+    n_right = nearer.left + nearer.width - 1
+    low = max(a.top + a.height, b.top + b.height) - 1
+    return (nearer.left <= a_right + 1 + edge_px and n_right >= b.left - 1 - edge_px
+            and nearer.top + nearer.height - 1 > low)
 
 
 def cost_of_pieces(widths, expected) -> float:

@@ -25,7 +25,7 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from perception.crowd import RobotSize, cut_columns, wide_enough_for_several
+from perception.crowd import RobotSize, cut_columns, one_robot_wide, split_by_nearer, wide_enough_for_several
 from robot.config import ColorSection
 from robot.observation import Detection, DetectionFrame, Visibility
 
@@ -111,6 +111,26 @@ def _piece(component: np.ndarray, left: int, top: int) -> Blob:
     r0, r1, c0, c1 = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
     return Blob(left + c0, top + r0, c1 - c0 + 1, r1 - r0 + 1, int(rows.size),
                 left + float(cols.mean()), top + float(rows.mean()))
+
+
+def join_across_nearer(blobs: list[Blob], nearer: list[Blob], size: RobotSize) -> list[Blob]:
+    """``blobs`` (one class's) with every two that are the sides of one robot behind one of
+    ``nearer`` (the other classes' blobs) joined into one (:func:`perception.crowd.split_by_nearer`,
+    their union :func:`perception.crowd.one_robot_wide`): its box the union, its centroid the
+    area-weighted one. Left to right, each blob joined at most once."""
+    out = sorted(blobs, key=lambda b: (b.left, b.top))
+    i = 0
+    while i + 1 < len(out):
+        a, b = out[i], out[i + 1]
+        left, top = min(a.left, b.left), min(a.top, b.top)
+        width = max(a.left + a.width, b.left + b.width) - left
+        height = max(a.top + a.height, b.top + b.height) - top
+        if any(split_by_nearer(a, b, o) for o in nearer) and one_robot_wide(size, left, top, width, height):
+            area = a.area + b.area
+            out[i:i + 2] = [Blob(left, top, width, height, area, (a.u * a.area + b.u * b.area) / area,
+                                 (a.v * a.area + b.v * b.area) / area)]
+        i += 1
+    return out
 
 
 def _blob_order(b: Blob) -> tuple[int, int, int]:
@@ -206,7 +226,8 @@ class ColorDetector:
         decreasing area. Raises :class:`DetectionInputError` for an image of the wrong kind.
         ``robot_size``: how one robot looks in this image; with it, a blob of a class that may be
         seen more than once (``max_count`` > 1) as wide as several robots side by side becomes
-        one blob per robot (:mod:`perception.crowd`).
+        one blob per robot, and two blobs of such a class that are the sides of one robot behind
+        a nearer object become one (:mod:`perception.crowd`).
 
         Inside each region of interest the hue histogram of the loosely admitted pixels names the
         classes that can be there (a class's pixels have a hue in its box and pass the loose
@@ -239,6 +260,11 @@ class ColorDetector:
                                       robot_size, colour.max_count, (h, w))
                 if blobs:
                     found.setdefault(name, []).extend(blobs)
+        if robot_size is not None:
+            for name, blobs in found.items():
+                if self.colors[name].max_count > 1 and len(blobs) > 1:
+                    others = [o for n, bs in found.items() if n != name for o in bs]
+                    found[name] = join_across_nearer(blobs, others, robot_size)
         detections = []
         for name in self._names:  # configuration order
             blobs = found.get(name)

@@ -106,6 +106,36 @@ def test_a_nearer_robot_overlapping_a_farther_one_is_cut_at_its_edge(pair_world)
     assert (far.u - near.u) * (u_far - u_near) > 0  # on the far robot's side
 
 
+@pytest.mark.rendered
+@pytest.mark.timeout(60)
+def test_a_robot_behind_the_ball_is_one_detection_not_its_two_sides(pair_world):
+    """A ball between the observer and a robot hides the robot's middle: its colour shows in two
+    pieces, one each side of the ball. They are one robot, as wide as one there; two robots
+    side by side with the ball before the gap between them stay two."""
+    pair_world.reset(WorldLayout(observer=ME, performer=Pose2D(ME.x - 2.0, 0.0, 0.0), ball=(ME.x - 1.3, 0.0)))
+    pair_world.set_robot_pose("performer_b", Pose2D(-9.0, -9.0, 0.0))
+    pair_world.step(1)
+    camera = RenderedCamera(pair_world, "observer", INTR, MOUNT)
+    frame = camera.capture()
+    detector = ColorDetector(CFG.perception.colors)
+    sides = detector.detect(frame.image, 0.0, 0).of("performer")  # without the robots' size: as drawn
+    assert len(sides) == 2, sides
+    (ball,) = detector.detect(frame.image, 0.0, 0).of("ball")
+    assert ball.bottom > max(d.bottom for d in sides)  # the ball is nearer
+    dets = detector.detect(frame.image, 0.0, 0, SIZE).of("performer")
+    assert len(dets) == 1, dets
+    d = dets[0]
+    (u_true,) = _columns(pair_world, ("performer",))
+    assert abs(d.u - u_true) < 3.0, (d, u_true)
+    assert 0.8 < d.bbox[2] / SIZE.expected_width_px(d.u, d.bottom) < 1.25, d
+    # Two robots 0.6 m apart with the ball in front of the gap: the union is two robots wide.
+    pair_world.reset(WorldLayout(observer=ME, performer=Pose2D(ME.x - 2.0, -0.3, 0.0), ball=(ME.x - 1.3, 0.0)))
+    pair_world.set_robot_pose("performer_b", Pose2D(ME.x - 2.0, 0.3, 0.0))
+    pair_world.step(1)
+    frame = camera.capture()
+    assert len(detector.detect(frame.image, 0.0, 0, SIZE).of("performer")) == 2
+
+
 def _rect(mask, left, top, w, h):
     mask[top:top + h, left:left + w] = True
 
