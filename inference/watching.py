@@ -13,9 +13,7 @@ Rules, in order:
    started, which keeps it off the walls it started clear of.
 2. **Performer in view**: keep it there, and keep in view with it as many of the leading
    candidates' objects as fit in the field of view less ``margin_rad`` each side (the farthest
-   from the performer dropped first); a wide object (a goal's mouth, ``half_widths``) is framed
-   by its centre and both its ends, nearest end first, so that a side of the image does not
-   cut the box whose width and height range it. No turn while everything wanted is already in that window
+   from the performer dropped first). No turn while everything wanted is already in that window
    (a still camera gives steadier tracks); else turn toward the window's centre.
 3. **Performer lost but remembered**: turn toward where it was last seen (its remembered bearing,
    moved by the observer's own motion).
@@ -35,18 +33,12 @@ import math
 from dataclasses import dataclass
 
 from inference.memory import EgoMotion, ObjectMemory, displacement
-from robot.field import BLUE_GOAL, YELLOW_GOAL, FieldSpec
 
 #: Memory keys of the bodies the observer keeps clear of (besides every performer).
 BODIES = ("ball", "teammate1", "teammate2")
 #: Memory keys of the bodies that may hide a performer (besides every other performer; the ball
 #: is too small to hide a robot).
 SCREENS = ("teammate1", "teammate2")
-
-
-def _default_half_widths() -> dict[str, float]:
-    f = FieldSpec()
-    return {YELLOW_GOAL: f.goal_width / 2.0, BLUE_GOAL: f.goal_width / 2.0}
 
 
 def _wrap(a: float) -> float:
@@ -76,8 +68,7 @@ class WatchController:
     def __init__(self, hfov: float, max_turn: float = 1.2, gain: float = 2.5, margin_rad: float = 0.15,
                  sweep_rate: float = 1.2, clearance_m: float = 0.75, max_speed: float = 0.25,
                  leash_m: float = 0.5, lost_s: float = 1.0, centre_deadband: float = math.radians(10.0),
-                 search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0,
-                 half_widths: dict[str, float] | None = None):
+                 search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0):
         self.hfov = float(hfov)
         self.max_turn, self.gain, self.margin = float(max_turn), float(gain), float(margin_rad)
         self.sweep_rate = float(sweep_rate)
@@ -86,8 +77,6 @@ class WatchController:
         self.centre_deadband = float(centre_deadband)
         self.search_delay_s = float(search_delay_s)
         self.body_radius_m, self.hidden_s = float(body_radius_m), float(hidden_s)
-        #: Half the width (m) of each wide object, by memory key (default: the goals' mouths).
-        self.half_widths = dict(_default_half_widths() if half_widths is None else half_widths)
         self._unseen_s = 0.0
         self._dt = 0.0
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
@@ -154,8 +143,7 @@ class WatchController:
             key, p = min(perf, key=lambda ke: ke[1].age)
             if p.seen:
                 mode = "watch"
-                others = [b for n in focus if n in memory.entries
-                          for b in self._extent(n, memory.entries[n])] + list(ahead)
+                others = [memory.entries[n].bearing for n in focus if n in memory.entries] + list(ahead)
                 if not others:
                     # Nothing else to frame: keep the performer near the centre of the image, so
                     # what surrounds it on every side stays in view.
@@ -189,15 +177,6 @@ class WatchController:
         self._last = EgoMotion(vx, vy, wz)
         self.last = WatchDecision(self._last, mode, target)
         return self.last
-
-    def _extent(self, name: str, e) -> tuple[float, ...]:
-        """The bearings (rad) to frame for the remembered object ``e`` (memory key ``name``): its
-        centre, and for a wide object both ends of it as seen face on (the widest it can look)."""
-        hw = self.half_widths.get(name, 0.0)
-        if hw <= 0.0 or e.distance <= 1e-6:
-            return (e.bearing,)
-        a = math.atan2(hw, e.distance)
-        return e.bearing, e.bearing - a, e.bearing + a
 
     def _around(self, memory: ObjectMemory, key: str, p) -> tuple[float, float] | None:
         """The sideways step (vx, vy m/s, robot frame) that looks around the nearest remembered

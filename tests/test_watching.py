@@ -51,22 +51,6 @@ def test_performer_and_candidate_objects_are_framed_together():
     assert w.command(m3, ("blue_goal",)).twist.wz == 0.0
 
 
-def test_a_goal_is_framed_whole_not_only_its_centre():
-    """A goal 3 m away whose centre is inside the window but whose far post is not: the observer
-    turns until the mouth's end is in view too (a side of the image would cut the box that
-    ranges it). A point object at the same bearing needs no turn."""
-    w = WatchController(HFOV)
-    half = HFOV / 2.0 - w.margin
-    b = half - 0.05  # the centre just inside the window
-    m = _mem(performer_1=(2.0, 0.0), blue_goal=(3.0 * math.cos(-b), 3.0 * math.sin(-b)))
-    d = w.command(m, ("blue_goal",))
-    assert d.mode == "watch" and d.twist.wz < 0.0  # toward the goal, on the right
-    m2 = _mem(performer_1=(2.0, 0.0), ball=(3.0 * math.cos(-b), 3.0 * math.sin(-b)))
-    assert w.command(m2, ("ball",)).twist.wz == 0.0
-    # With no width known for it, the goal is framed by its centre alone.
-    assert WatchController(HFOV, half_widths={}).command(m, ("blue_goal",)).twist.wz == 0.0
-
-
 def test_keeps_clear_of_a_body_that_comes_near_and_stays_on_its_leash():
     w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5)
     m = _mem(performer_1=(0.4, 0.0))
