@@ -233,6 +233,9 @@ NAME_LEVEL = 0.3
 #: is its doing (IntentionEngine._update_ball_owner). A robot of radius 0.2 m touches a ball of
 #: radius 0.04 m at 0.24 m; a dribbler stays within about 0.35 m.
 OWN_BALL_M = 0.4
+#: The most position uncertainty (m) of a ball hidden behind a performer
+#: (IntentionEngine._carry_ball): where it was, or pushed on by that performer.
+CARRIED_SIGMA_M = 0.25
 #: The performer that has the ball keeps it while it stays this near (centre to centre, m): a
 #: dribbler pushes the ball on ahead of it, and the observer's estimates of two robots this
 #: near one ball are not good to a few centimetres (measured on the rendered camera: a dribbler
@@ -377,6 +380,7 @@ class IntentionEngine:
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
         self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden, or a sliver
         self.hidden_goal_sightings = 0  # goal sightings with the lower edge hidden by a nearer body
+        self.carried_sightings = 0  # frames the ball was known hidden behind a performer (_carry_ball)
         self.max_robots = max_robots
         self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
         # The "unchanged" band on dV, a fraction of each module's value range (interp mode: V is
@@ -619,12 +623,48 @@ class IntentionEngine:
         for t in perfs:
             if t.track_id not in self._superseded:
                 self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t, frame.tracks))
+        self._carry_ball(perfs)
         points = {}
         for name in SEEN_OBJECTS:
             e = self.memory.get(name)
             if e is not None and e.sigma <= self.max_sigma_m:
                 points[name] = (e.x, e.y)
         return points
+
+    def _carry_ball(self, perfs: list[Track]) -> None:
+        """A ball hidden behind a performer stays known, and is pushed by it. While the ball is
+        not seen and its remembered point lies behind a seen performer on the observer's line of
+        sight (its bearing within the angular half-width of the two bodies side by side, and no
+        nearer than the performer), it is where it was, pushed out to the contact distance
+        (robot radius + ball radius, centre to centre) along the line from the performer's
+        centre when the performer comes nearer than that: a rigid ball before a moving body.
+        Its uncertainty is held at ``CARRIED_SIGMA_M`` at most (:meth:`ObjectMemory.carry`).
+        A push away from the observer hides the ball it pushes; without this the memory lost it
+        within a second (its uncertainty grows at 0.5 m/s)."""
+        ball = self.memory.get(BALL)
+        if ball is None or ball.seen:
+            return
+        contact = self.field.robot_radius + self.field.ball_radius
+        d_ball = math.hypot(ball.x, ball.y)
+        for t in perfs:
+            if t.track_id in self._superseded:
+                continue
+            e = self.memory.get(f"{PERFORMER}:{t.track_id}")
+            d_perf = math.hypot(e.x, e.y) if e is not None else 0.0
+            if d_perf <= contact or d_ball < d_perf - self.field.ball_radius:
+                continue
+            half = math.asin(min(1.0, contact / d_perf))
+            gap = ball.bearing - e.bearing
+            if abs(math.atan2(math.sin(gap), math.cos(gap))) > half:
+                continue
+            bx, by = ball.x, ball.y
+            dx, dy = bx - e.x, by - e.y
+            d = math.hypot(dx, dy)
+            if 1e-6 < d < contact:
+                bx, by = e.x + dx * contact / d, e.y + dy * contact / d
+            self.carried_sightings += 1
+            self.memory.carry(BALL, bx, by, CARRIED_SIGMA_M)
+            return
 
     def _step_robot(self, robot: _Robot, frame: TrackFrame, perf: Track,
                     points: dict[str, tuple[float, float]]) -> IntentionEstimate:

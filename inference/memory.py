@@ -148,6 +148,14 @@ class ObjectMemory:
         """``name`` seen now at (x, y) m in the observer's frame."""
         self.entries[name] = Remembered(float(x), float(y), 0.0, self.sigma0, True)
 
+    def carry(self, name: str, x: float, y: float, sigma: float) -> None:
+        """``name``, unseen, is known to be at (x, y) m in the observer's frame with uncertainty
+        ``sigma`` (m; never more than it had): an object hidden behind the body that moves it.
+        Its age runs on (it is not seen)."""
+        e = self.entries.get(name)
+        if e is not None:
+            self.entries[name] = Remembered(float(x), float(y), e.age, min(e.sigma, float(sigma)), False)
+
     def get(self, name: str) -> Remembered | None:
         return self.entries.get(name)
 

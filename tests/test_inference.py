@@ -220,6 +220,35 @@ def test_a_performer_that_moves_the_ball_on_from_its_arrival_has_not_arrived(mod
     assert eng._arrived(robot, "GoToYellow")
 
 
+def test_a_ball_hidden_behind_a_performer_stays_known_and_is_pushed_by_it(modules):
+    """The observer's memory: a ball unseen while a seen performer stands before it on the line
+    of sight is kept (its uncertainty held), where it was, and pushed ahead by the performer
+    once it comes nearer than contact; a ball beside the performer, or nearer than it, ages as
+    any unseen object does."""
+    from inference.intention import CARRIED_SIGMA_M
+    from inference.memory import ZERO
+
+    eng = IntentionEngine(modules)
+    contact = eng.field.robot_radius + eng.field.ball_radius
+    perf = _perf(1)
+
+    def hidden_ball(ball, at):
+        eng.memory.reset()
+        eng.memory.observe("ball", *ball)
+        eng.memory.advance(ZERO, 1.5)  # unseen for 1.5 s: 0.5 m/s of growth, past max_sigma_m
+        eng.memory.observe("performer:1", *at)
+        eng._carry_ball([perf])
+        return eng.memory.get("ball")
+
+    b = hidden_ball((2.5, 0.0), (2.0, 0.0))  # straight behind the performer
+    assert (b.x, b.y) == pytest.approx((2.5, 0.0)) and b.sigma <= CARRIED_SIGMA_M < eng.max_sigma_m
+    b = hidden_ball((2.5, 0.0), (2.4, 0.02))  # the performer has come up to it: pushed to contact
+    assert math.hypot(b.x - 2.4, b.y - 0.02) == pytest.approx(contact) and b.x > 2.5
+    assert not b.seen
+    assert hidden_ball((2.5, 1.0), (2.0, 0.0)).sigma > eng.max_sigma_m  # beside it: not hidden by it
+    assert hidden_ball((1.5, 0.0), (2.0, 0.0)).sigma > eng.max_sigma_m  # nearer than it: not hidden by it
+
+
 def test_bad_stall_parameters_are_refused_when_the_engine_is_built(modules):
     # Refused up front: the reliabilities are made when a performer is first seen, inside
     # step(), which must never raise.
