@@ -95,16 +95,19 @@ def test_objects_out_of_view_are_remembered_and_moved_by_the_observers_turning(m
 
     eng = IntentionEngine(modules, memory_s=5.0)
     ball = Track(9, "ball", TrackStatus.CONFIRMED, 100.0, 150.0, 160.0, 22.0, 22.0)
-    eng.step(TrackFrame(0.0, 0, 320, 240, (_perf(), ball)))
+    # The performer's track stays at one column while the observer turns (it turns with it): kept
+    # well right of every bearing the remembered ball takes, so that it never stands in front of it.
+    perf = _perf(u=300.0)
+    eng.step(TrackFrame(0.0, 0, 320, 240, (perf, ball)))
     seen = eng.memory.get("ball")
     for i in range(1, 16):  # turning left at 0.5 rad/s for 0.5 s, the ball no longer detected
-        eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(),)), EgoMotion(0.0, 0.0, 0.5))
+        eng.step(TrackFrame(i / 30.0, i, 320, 240, (perf,)), EgoMotion(0.0, 0.0, 0.5))
     e = eng.memory.get("ball")
     assert e is not None and not e.seen and e.age == pytest.approx(0.5)
     assert e.bearing == pytest.approx(seen.bearing - 0.25, abs=1e-6)
     assert e.distance == pytest.approx(seen.distance, abs=1e-9)
     for i in range(16, 200):  # the ball's uncertainty grows (it may roll): forgotten as evidence
-        eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(),)), EgoMotion())
+        eng.step(TrackFrame(i / 30.0, i, 320, 240, (perf,)), EgoMotion())
     assert eng.memory.get("ball") is None
 
 
