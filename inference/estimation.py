@@ -196,16 +196,18 @@ def _best(tracks: list[Track]) -> Track | None:
 
 
 def observer_point(t: Track, name: str, field: FieldSpec, intr: Intrinsics, mount: CameraMount,
-                   performer: Track | None = None, hidden: bool = False) -> tuple[float, float]:
+                   performer: Track | None = None, others=()) -> tuple[float, float]:
     """Rough floor position (m) of an object's centre in the OBSERVER's body frame (+x forward,
-    +y left) from its track: ranged by its apparent size (:func:`apparent_range`; ``hidden``: its
-    lower edge hidden by a nearer body, :func:`bottom_hidden`) along the bearing of its image
-    column (a goal partly hidden behind ``performer``: the column of the union of both boxes,
-    :func:`_unhidden_column`), the camera ``mount.forward`` ahead of the centre."""
+    +y left) from its track: ranged by its apparent size (:func:`apparent_range`; a goal whose
+    lower edge one of ``others``, the frame's tracks, hides: :func:`bottom_hidden`) along the
+    bearing of its image column (a goal partly hidden behind ``performer``: the column of the
+    union of both boxes, :func:`_unhidden_column`), the camera ``mount.forward`` ahead of the
+    centre."""
     # The pinhole makes fx * D / w the depth along the optical axis, and an object off the image
     # centre is then thrown inward by cos(bearing) when read as a range along its bearing; the
     # depth reading was measured worse on the geometric Table 2 (seeds 0-19: 85/95/95/100 % vs
     # 95/95/100/100 % for the range along the bearing), so the range is kept along the bearing.
+    hidden = name in (YELLOW_GOAL, BLUE_GOAL) and bottom_hidden(t, others)
     z = apparent_range(t, name, field, intr, hidden)
     u = _unhidden_column(t, performer) if (performer is not None and name in (YELLOW_GOAL, BLUE_GOAL)) else t.u
     b = azimuth_of_column(u, intr)
@@ -402,8 +404,7 @@ class PerformerViewEstimator:
         for name in SEEN_OBJECTS:
             t = _best(frame.of(name))
             if t is not None:
-                hidden = name in (YELLOW_GOAL, BLUE_GOAL) and bottom_hidden(t, frame.tracks)
-                out[name] = observer_point(t, name, self.field, self.intr, self.mount, performer, hidden)
+                out[name] = observer_point(t, name, self.field, self.intr, self.mount, performer, frame.tracks)
         return out
 
     def estimate(self, frame: TrackFrame, performer: Track,

@@ -73,13 +73,12 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import (_EDGE_PX, CUT_WIDTH, HEADING_MODES, SEEN_OBJECTS, SLIVER_WIDTH,
-                                  PerformerViewEstimator, _best, bottom_hidden,
-                                  hidden_performer_point, hidden_side, observer_point)
+                                  PerformerViewEstimator, _best, hidden_performer_point, hidden_side, observer_point)
 from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
 from robot.camera_model import CameraMount, Intrinsics
-from robot.field import BALL, BLUE_GOAL, FieldSpec, PERFORMER, YELLOW_GOAL
+from robot.field import BALL, FieldSpec, PERFORMER
 from robot.observation import Track, TrackFrame, TrackStatus, Visibility
 
 log = logging.getLogger(__name__)
@@ -379,7 +378,6 @@ class IntentionEngine:
                                    lifetimes=dict.fromkeys(LANDMARKS, max(landmark_s, self.memory_s)))
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
         self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden, or a sliver
-        self.hidden_goal_sightings = 0  # goal sightings with the lower edge hidden by a nearer body
         self.carried_sightings = 0  # frames the ball was known hidden behind a performer (_carry_ball)
         self.max_robots = max_robots
         self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
@@ -598,16 +596,6 @@ class IntentionEngine:
         r = math.hypot(e.x - self.mount.forward, e.y)
         return self.mount.forward + r * math.cos(b), r * math.sin(b)
 
-    def _object_point(self, t: Track, name: str, lead: Track | None, others) -> tuple[float, float]:
-        """An object's floor point (observer frame, m) from its track (:func:`observer_point`; a
-        goal whose lower edge a nearer body hides, :func:`bottom_hidden`, counted in
-        ``hidden_goal_sightings``, is ranged by its width as well as its height)."""
-        if name not in (YELLOW_GOAL, BLUE_GOAL):
-            return observer_point(t, name, self.field, self.intr, self.mount, lead)
-        hidden = bottom_hidden(t, others)
-        self.hidden_goal_sightings += hidden
-        return observer_point(t, name, self.field, self.intr, self.mount, lead, hidden)
-
     def _remember(self, frame: TrackFrame) -> dict[str, tuple[float, float]]:
         """Put this frame's sightings into the memory; return the floor points (observer frame,
         m) of every object seen now or remembered well enough to give evidence."""
@@ -619,7 +607,8 @@ class IntentionEngine:
         for name in SEEN_OBJECTS:
             t = _best(by_name.get(name, ()))
             if t is not None and t.since_seen_s <= self.fresh_s:
-                self.memory.observe(name, *self._object_point(t, name, lead, frame.tracks))
+                self.memory.observe(name, *observer_point(t, name, self.field, self.intr, self.mount, lead,
+                                                          frame.tracks))
         for t in perfs:
             if t.track_id not in self._superseded:
                 self.memory.observe(f"{PERFORMER}:{t.track_id}", *self._performer_point(t, frame.tracks))
