@@ -73,7 +73,8 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import (_EDGE_PX, CUT_WIDTH, HEADING_MODES, SEEN_OBJECTS, SLIVER_WIDTH,
-                                  PerformerViewEstimator, _best, hidden_performer_point, hidden_side, observer_point)
+                                  PerformerViewEstimator, _best, hidden_performer_point, hidden_side, observer_point,
+                                  wrap)
 from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
 from inference.selector import intention_probabilities, select_intention
@@ -378,7 +379,6 @@ class IntentionEngine:
                                    lifetimes=dict.fromkeys(LANDMARKS, max(landmark_s, self.memory_s)))
         self._whole: set[int] = set()  # performer tracks seen whole at least once (ranged by size)
         self.hidden_sightings = 0  # performer sightings ranged by the floor row: partly hidden, or a sliver
-        self.carried_sightings = 0  # frames the ball was known hidden behind a performer (_carry_ball)
         self.max_robots = max_robots
         self.interpolators = {n: ValueInterpolator(self.specs[n], self.tables[n], self.intr.height) for n in self.names}
         # The "unchanged" band on dV, a fraction of each module's value range (interp mode: V is
@@ -643,15 +643,13 @@ class IntentionEngine:
             if d_perf <= contact or d_ball < d_perf - self.field.ball_radius:
                 continue
             half = math.asin(min(1.0, contact / d_perf))
-            gap = ball.bearing - e.bearing
-            if abs(math.atan2(math.sin(gap), math.cos(gap))) > half:
+            if abs(wrap(ball.bearing - e.bearing)) > half:
                 continue
             bx, by = ball.x, ball.y
             dx, dy = bx - e.x, by - e.y
             d = math.hypot(dx, dy)
             if 1e-6 < d < contact:
                 bx, by = e.x + dx * contact / d, e.y + dy * contact / d
-            self.carried_sightings += 1
             self.memory.carry(BALL, bx, by, CARRIED_SIGMA_M)
             return
 

@@ -51,18 +51,25 @@ class RobotSize:
         return None if c is None else width_on_floor(c[0], c[1], self.radius, self.mount, self.intr)
 
 
+def robots_wide(size: RobotSize, left: int, top: int, width: int, height: int) -> float | None:
+    """How many robots standing on its lowest row a bounding box (px) is wide; None when that
+    row looks at or above the horizon."""
+    expected = size.expected_width_px(left + (width - 1) / 2.0, float(top + height - 1))
+    return None if expected is None else width / expected
+
+
 def wide_enough_for_several(size: RobotSize, left: int, top: int, width: int, height: int) -> bool:
     """Whether a blob of this bounding box (px) is at least :data:`SPLIT_RATIO` robots wide at
     its lowest row: the cheap test before :func:`cut_columns` looks at its pixels."""
-    expected = size.expected_width_px(left + (width - 1) / 2.0, float(top + height - 1))
-    return expected is not None and width >= SPLIT_RATIO * expected
+    n = robots_wide(size, left, top, width, height)
+    return n is not None and n >= SPLIT_RATIO
 
 
 def one_robot_wide(size: RobotSize, left: int, top: int, width: int, height: int) -> bool:
     """Whether a box (px) is narrower than :data:`SPLIT_RATIO` robots at its lowest row: what
     the detector keeps as one robot (the complement of :func:`wide_enough_for_several`)."""
-    expected = size.expected_width_px(left + (width - 1) / 2.0, float(top + height - 1))
-    return expected is not None and width < SPLIT_RATIO * expected
+    n = robots_wide(size, left, top, width, height)
+    return n is not None and n < SPLIT_RATIO
 
 
 def split_by_nearer(a, b, nearer, edge_px: int = 2) -> bool:
@@ -71,7 +78,7 @@ def split_by_nearer(a, b, nearer, edge_px: int = 2) -> bool:
     gap between them lies within ``nearer``'s columns (``edge_px`` either side), the two share
     rows, and ``nearer`` reaches lower in the image than both (it stands nearer on the floor).
     A ball in front of a robot's middle leaves two coloured pieces, one each side of it."""
-    a_right, b_right = a.left + a.width - 1, b.left + b.width - 1
+    a_right = a.left + a.width - 1
     if b.left <= a_right or b.top > a.top + a.height - 1 or a.top > b.top + b.height - 1:
         return False
     n_right = nearer.left + nearer.width - 1
