@@ -15,9 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intentbot.roles.defender import (Decision, DefenderParams, DefenderRole, Scene, approach_limit, base_twist,
-                                      blocking_point, clearance, decide, drive_twist, intercept_point, keep_out,
-                                      obstacles)
+from intentbot.roles.defender import (Decision, DefenderParams, DefenderRole, Scene, approach_limit, ball_at_rest,
+                                      base_twist, blocking_point, clearance, decide, drive_twist, intercept_point,
+                                      keep_out, obstacles)
 from intentbot.safety import BaseArbiter, Limits
 from robot.camera_model import project_field_points
 from robot.config import ConfigError, load_config
@@ -271,6 +271,67 @@ def test_a_performer_cut_by_the_image_bottom_is_kept_near_not_at_its_old_range()
     role2 = DefenderRole(MOUNT, INTR)
     role2.on_tracks(TrackFrame(0.1, 2, 320, 240, (cut,)), 0.1)
     assert abs(math.hypot(*role2.memory.pos["performer"]) - bound) < 1e-9
+
+
+def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():
+    """A goal seen only cut by the image's right side stands in until it is seen whole; a sliver
+    at that edge (the goal's end, not its centre) does not move it; the first whole box replaces
+    the estimate outright instead of being averaged with it."""
+    role = DefenderRole(MOUNT, INTR)
+    whole = _track("yellow_goal", 5, (3.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    cut = dataclasses.replace(whole, u=INTR.width - 30.0, width=60.0)  # reaches the right side
+    sliver = dataclasses.replace(whole, u=INTR.width - 5.0, width=10.0)
+    role.on_tracks(TrackFrame(0.0, 1, 320, 240, (cut,)), 0.0)
+    first = role.memory.pos["yellow_goal"]
+    for k in range(5):
+        role.on_tracks(TrackFrame(0.1 * (k + 1), 2 + k, 320, 240, (sliver,)), 0.1 * (k + 1))
+    assert role.memory.pos["yellow_goal"] == first  # the sliver moved nothing
+    role.on_tracks(TrackFrame(1.0, 9, 320, 240, (whole,)), 1.0)
+    assert math.dist(role.memory.pos["yellow_goal"], (3.0, 0.0)) < 0.1  # replaced, not averaged
+    role.on_tracks(TrackFrame(1.1, 10, 320, 240, (cut,)), 1.1)
+    assert math.dist(role.memory.pos["yellow_goal"], (3.0, 0.0)) < 0.1  # seen whole: cut boxes no longer count
+
+
+def test_beside_a_running_performer_the_defender_can_overtake_it_but_never_closes_on_it():
+    """In the performer's slide band, heading for a point ahead of it: with the performer standing,
+    at most near_speed; with it running the same way at 0.45 m/s, faster than the performer (it
+    gets ahead), still never closer and within max_speed."""
+    perf = (0.0, 0.7)  # beside the defender, inside its slide band (0.55 + 0.15)
+    pose = (0.0, 0.0, math.pi / 2)
+    target = (2.0, 0.7 + P.keepout_performer + 0.3)
+    for vel, fastest in ((None, P.near_speed), ((0.45, 0.0), min(P.max_speed, P.near_speed + 0.45))):
+        sc = Scene(pose, performer=perf, performer_vel=vel)
+        tw = drive_twist(sc, Decision(target, math.pi / 2, "t"), P)
+        vx, vy = _odometry_velocity(pose, tw)
+        assert vy <= 1e-9  # never closer to the performer
+        assert math.hypot(vx, vy) <= fastest + 1e-9
+        if vel is not None:
+            assert vx > 0.45  # faster than the performer: it can get ahead
+    # The performer running AT the defender gives no extra speed toward it.
+    sc = Scene(pose, performer=perf, performer_vel=(0.0, -0.45))
+    vx, vy = _odometry_velocity(pose, drive_twist(sc, Decision(target, math.pi / 2, "t"), P))
+    assert vy <= 1e-9 and math.hypot(vx, vy) <= P.near_speed + 1e-9
+
+
+def test_a_rolling_ball_is_met_not_kept_out_of():
+    """Beside the ball, behind the performer's reach: at rest the ball has a keep-out, so the
+    blocking point is one whose straight way clears it (far down the line); once the ball rolls
+    toward the goal it is what the defender blocks: the point is just ahead of the ball, in its
+    way, and the defender heads into the line."""
+    ball, goal, me = (0.0, 0.0), (3.0, 0.0), (0.2, -0.45)
+    targets = {}
+    for vel in ((0.0, 0.0), (0.45, 0.0)):
+        sc = Scene((me[0], me[1], math.pi / 2), ball=ball, ball_vel=vel, performer=(-0.31, 0.0),
+                   objects={"yellow_goal": goal})
+        d = decide("oracle", "ShootYellow", sc, P)
+        assert abs(d.target_xy[1]) < 1e-6 and d.target_xy[0] > 0.0  # on the line, ball to goal
+        targets[vel] = d.target_xy[0]
+        tw = drive_twist(sc, d, P, avoid_ball=ball_at_rest(sc, P))
+        vx, vy = _odometry_velocity(sc.pose, tw)
+        if vel != (0.0, 0.0):
+            assert vy > 0.1 and vx > 0.0  # into the line, ahead of the ball
+    assert targets[(0.0, 0.0)] > 2.0  # at rest: far enough that the way clears the ball
+    assert targets[(0.45, 0.0)] < 1.0  # rolling: in the ball's way
 
 
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():

@@ -7,8 +7,10 @@ each object's floor contact point is found from its Kalman track's lowest image 
 through the camera model (:func:`robot.camera_model.pixel_to_floor`, the ground plane), moved out
 by the object's radius along the viewing ray, and put into the odometry frame at the robot's pose
 of that frame (:class:`ObjectMemory`). Static objects (goals, teammates) are averaged, so a goal
-seen once stays known while the robot turns away from it; the ball's velocity is the low-passed
-difference of its positions.
+seen once stays known while the robot turns away from it, and a box that an image side cuts
+stands in for one only until the object is seen whole, and never when it is much narrower than a
+cut box seen before (a sliver at the image's edge is the object's end, not its centre); the
+ball's and the performer's velocities are the low-passed differences of their positions.
 
 The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
 
@@ -16,11 +18,12 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
   ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
   goal): from the point of that segment nearest to the robot, the first it reaches
-  ``lead_margin_s`` before a ball leaving now at ``ball_speed`` would, on a straight path clear
-  of the ball's keep-out (:func:`blocking_point`: a defender beside the ball gets ahead of it
-  rather than racing it along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from the ball to that
-  teammate (short of the teammate's keep-out); on a GoTo intention or unknown it holds position
-  and watches.
+  ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own speed along the
+  line, when it rolls faster) would, on a straight path clear of a resting ball's keep-out
+  (:func:`blocking_point`: a defender beside the ball gets ahead of it rather than racing it
+  along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from
+  the ball to that teammate (short of the teammate's keep-out); on a GoTo intention or unknown
+  it holds position and watches.
 * ``reactive``: what a robot without intention inference can do: it waits until the ball moves
   (speed above ``ball_moving``), extrapolates the ball's velocity and goes to the first point of
   the ball's path it can reach in time (:func:`intercept_point`).
@@ -31,8 +34,11 @@ at most ``max_speed`` m/s (proportional near the target), while yawing to face t
 (at most ``max_turn`` rad/s). It never drives into the performer or a teammate (their positions
 as the defender itself knows them): a target inside a keep-out disc grown by :func:`clearance`
 is moved to that rim; it closes on a body no faster than :func:`approach_limit` (slowing down
-before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``,
-and inside the disc it backs out, never toward another body; a body in the straight way to the
+before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``
+faster than the body itself moves that way (a standing teammate: ``near_speed``; a performer
+running beside the defender can be overtaken, not only followed), and inside the disc it backs
+out, never toward another body; the ball is kept out of only while it is at rest
+(:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block); a body in the straight way to the
 target is passed on its tangent, ``detour_margin`` outside the slide band, at full speed
 (:func:`detour`), not followed along its rim. A body so near that its floor
 contact is below the image is kept no farther than the image's bottom row allows
@@ -50,6 +56,7 @@ from dataclasses import dataclass, field
 
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
 from robot.kinematics import Twist
+from inference.estimation import cut_by_side
 
 #: Strategy names (``intentbot bench defend``, the decision message's ``strategy``).
 STRATEGIES = ("intention", "reactive", "oracle", "still")
@@ -60,6 +67,11 @@ PASS_MATES = {"PassToTeammate1": TEAMMATE1, "PassToTeammate2": TEAMMATE2}
 #: Radius (m) by which an object's centre lies behind its nearest floor contact, along the ray.
 OBJECT_RADII = {BALL: 0.11, PERFORMER: 0.2, TEAMMATE1: 0.2, TEAMMATE2: 0.2, BLUE_GOAL: 0.0, YELLOW_GOAL: 0.0}
 STATIC = (BLUE_GOAL, YELLOW_GOAL, TEAMMATE1, TEAMMATE2)
+#: The objects that move, and the ObjectMemory attribute that holds each one's velocity.
+MOVERS = {BALL: "ball_vel", PERFORMER: "performer_vel"}
+#: A static object seen only cut by an image side: a cut box narrower than this share of the
+#: widest seen so far does not move its estimate.
+CUT_KEEP = 0.8
 
 XY = tuple[float, float]
 
@@ -114,13 +126,15 @@ class Decision:
 class Scene:
     """What the defender knows now, odometry frame: its own ``pose`` (x m, y m, heading rad),
     the ``ball`` and its velocity ``ball_vel`` (m/s; None: unknown), the ``performer`` and the
-    static ``objects`` (name -> (x, y) m)."""
+    static ``objects`` (name -> (x, y) m), and the performer's velocity ``performer_vel`` (m/s;
+    None: unknown)."""
 
     pose: tuple[float, float, float]
     ball: XY | None = None
     ball_vel: XY | None = None
     performer: XY | None = None
     objects: dict[str, XY] = field(default_factory=dict)
+    performer_vel: XY | None = None
 
 
 def _wrap(a: float) -> float:
@@ -167,6 +181,27 @@ def obstacles(scene: Scene, params: DefenderParams, ball: bool = False) -> list[
         if mate in scene.objects:
             obs.append((scene.objects[mate], params.keepout_teammate))
     return obs
+
+
+def body_velocities(scene: Scene, params: DefenderParams, ball: bool = False) -> list[XY]:
+    """The velocity (m/s, odometry frame) of each body of :func:`obstacles` (same order): the
+    ball's and the performer's as measured (capped at ``max_speed``: a jump of a track is not a
+    body running), the teammates' zero."""
+    def capped(v: XY | None) -> XY:
+        if v is None:
+            return 0.0, 0.0
+        n = math.hypot(*v)
+        return v if n <= params.max_speed else (v[0] / n * params.max_speed, v[1] / n * params.max_speed)
+
+    out = []
+    if ball and scene.ball is not None:
+        out.append(capped(scene.ball_vel))
+    if scene.performer is not None:
+        out.append(capped(scene.performer_vel))
+    for mate in (TEAMMATE1, TEAMMATE2):
+        if mate in scene.objects:
+            out.append((0.0, 0.0))
+    return out
 
 
 def clearance(params: DefenderParams) -> float:
@@ -278,10 +313,23 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         s_max = min(params.standoff_max, far - params.keepout_teammate - clearance(params))
     else:  # in front of the goal
         s_max = min(params.standoff_max, far - params.goal_margin)
+    rest = ball_at_rest(scene, params)
+    speed = params.ball_speed
+    if not rest:  # a ball already under way toward the destination: at least its own speed along the line
+        ux, uy = (dest[0] - scene.ball[0]) / max(far, 1e-6), (dest[1] - scene.ball[1]) / max(far, 1e-6)
+        speed = max(speed, scene.ball_vel[0] * ux + scene.ball_vel[1] * uy)
     p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05), params.max_speed,
-                       params.ball_speed, params.lead_margin_s, params.keepout_ball + params.slide_margin)
+                       speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
-    return Decision(keep_out(p, obstacles(scene, params, ball=True), clearance(params)), heading, reason)
+    return Decision(keep_out(p, obstacles(scene, params, ball=rest), clearance(params)), heading, reason)
+
+
+def ball_at_rest(scene: Scene, params: DefenderParams) -> bool:
+    """Whether the ball is taken to be at rest (its velocity unknown or below ``ball_moving``):
+    only then does the defender keep out of its way. A ball the performer has set rolling is what
+    the defender blocks: meeting it is the block, and a defender that kept clear of a moving ball
+    could only run beside it."""
+    return scene.ball_vel is None or math.hypot(*scene.ball_vel) < params.ball_moving
 
 
 def detour(me: XY, target: XY, discs: list[tuple[XY, float]], margin: float) -> XY:
@@ -343,8 +391,9 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     ``max_speed``; round every keep-out disc (the performer's and the known teammates', the ball's
     too with ``avoid_ball``; positions as the defender knows them): it closes on a body no faster
     than :func:`approach_limit`, within ``slide_margin`` of a rim it slides round (head-on: on
-    the left, a fixed side so it does not dither) at most ``near_speed``, and inside a disc it
-    backs out (never toward another body)."""
+    the left, a fixed side so it does not dither) at most ``near_speed`` plus the body's own
+    speed in the direction it moves (:func:`body_velocities`), and inside a disc it backs out
+    (never toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
@@ -358,28 +407,36 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             dw = math.hypot(ex, ey)
             if dw > 1e-9:
                 vx, vy = ex / dw * v, ey / dw * v
-    limits, near = [], False
+    limits, near = [], []
     backx = backy = 0.0
-    for (cx, cy), r in obstacles(scene, params, ball=avoid_ball):
+    for ((cx, cy), r), body_v in zip(obstacles(scene, params, ball=avoid_ball),
+                                     body_velocities(scene, params, ball=avoid_ball)):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
             continue
         nx, ny = ox / d, oy / d
-        near = near or d < r + params.slide_margin
         toward = vx * nx + vy * ny
-        if d < r + params.slide_margin and toward > 0:
-            speed = math.hypot(vx, vy)
-            vx, vy = vx - toward * nx, vy - toward * ny  # slide round, never closer
-            if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left
-                vx, vy = -ny * speed, nx * speed
+        if d < r + params.slide_margin:
+            near.append(body_v)
+            if toward > 0:
+                speed = math.hypot(vx, vy)
+                vx, vy = vx - toward * nx, vy - toward * ny  # slide round, never closer
+                if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left
+                    vx, vy = -ny * speed, nx * speed
         if d < r:
             back = min(params.max_speed, params.gain * (r - d))
             backx, backy = backx - back * nx, backy - back * ny
         limits.append((nx, ny, approach_limit(d, r, params)))
     vx, vy = _limit_approach(vx + backx, vy + backy, limits)
-    cap = params.near_speed if near else params.max_speed
     v = math.hypot(vx, vy)
+    cap = params.max_speed
+    if v > 1e-12:
+        for bvx, bvy in near:
+            # Within a body's slide band: at most near_speed, plus what the body itself moves in
+            # the same direction (a teammate stands still; a performer running beside the
+            # defender can be overtaken, not only followed). A scaling: no limit above is undone.
+            cap = min(cap, params.near_speed + max(0.0, (bvx * vx + bvy * vy) / v))
     if v > cap:
         vx, vy = vx / v * cap, vy / v * cap
     wz = 0.0
@@ -427,6 +484,9 @@ class ObjectMemory:
         self.pos: dict[str, XY] = {}
         self.seen_at: dict[str, float] = {}
         self.ball_vel: XY | None = None
+        self.performer_vel: XY | None = None
+        self.whole: set[str] = set()  # static objects seen whole (not cut by an image side) at least once
+        self.cut_width: dict[str, float] = {}  # static objects seen only cut: the widest box so far (px)
 
     def floor_point(self, track) -> XY | None:
         """A track's object centre in the robot frame (m), or None (above the horizon, or cut by
@@ -488,18 +548,33 @@ class ObjectMemory:
                 continue
             q = (x + c * p[0] - s * p[1], y + s * p[0] + c * p[1])
             old_t = self.seen_at.get(name)
+            if name in STATIC:
+                # A box the image's left or right side cuts has its centre column off the
+                # object's centre, the more so the less of it shows: such a sighting stands in
+                # only until a whole one comes (which replaces it), and only while no wider cut
+                # box was seen (a sliver at the image's edge is the object's end, not its centre).
+                cut = cut_by_side(t, self.intr)
+                shown = self.cut_width.get(name)
+                if cut and (name in self.whole or (shown is not None and t.width < CUT_KEEP * shown)):
+                    self.seen_at[name] = now
+                    continue
+                if cut:
+                    self.cut_width[name] = max(t.width, shown or 0.0)
+                elif name not in self.whole:
+                    self.whole.add(name)
+                    old = None
             if name in STATIC and old is not None:
                 a = self.static_alpha
                 q = (old[0] + a * (q[0] - old[0]), old[1] + a * (q[1] - old[1]))
-            elif name == BALL and old is not None and old_t is not None and now - old_t <= 0.5:
+            elif name in MOVERS and old is not None and old_t is not None and now - old_t <= 0.5:
                 dt = now - old_t
                 if dt > 1e-3:
                     raw = ((q[0] - old[0]) / dt, (q[1] - old[1]) / dt)
                     k = min(1.0, dt / self.vel_tau_s)
-                    v = self.ball_vel or (0.0, 0.0)
-                    self.ball_vel = (v[0] + k * (raw[0] - v[0]), v[1] + k * (raw[1] - v[1]))
-            elif name == BALL:
-                self.ball_vel = (0.0, 0.0)
+                    v = getattr(self, MOVERS[name]) or (0.0, 0.0)
+                    setattr(self, MOVERS[name], (v[0] + k * (raw[0] - v[0]), v[1] + k * (raw[1] - v[1])))
+            elif name in MOVERS:
+                setattr(self, MOVERS[name], (0.0, 0.0))
             self.pos[name] = q
             self.seen_at[name] = now
 
@@ -568,9 +643,11 @@ class DefenderRole:
 
     def scene(self, now: float) -> Scene:
         m = self.memory
-        ball_fresh = BALL in m.seen_at and now - m.seen_at[BALL] <= 0.5
-        return Scene(self.pose, m.pos.get(BALL), m.ball_vel if ball_fresh else None, m.pos.get(PERFORMER),
-                     {k: v for k, v in m.pos.items() if k in STATIC})
+        def fresh(name: str) -> bool:
+            return name in m.seen_at and now - m.seen_at[name] <= 0.5
+
+        return Scene(self.pose, m.pos.get(BALL), m.ball_vel if fresh(BALL) else None, m.pos.get(PERFORMER),
+                     {k: v for k, v in m.pos.items() if k in STATIC}, m.performer_vel if fresh(PERFORMER) else None)
 
     def tick(self, now: float) -> tuple[Twist, Decision]:
         """This tick's robot-frame twist and decision (``now``: s, the clock of :meth:`on_tracks`)."""
@@ -591,7 +668,7 @@ class DefenderRole:
             else:
                 intention = self.oracle if self.strategy == "oracle" else self.intention
                 self.last = decide(self.strategy, intention, sc, p)
-            return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive"), self.last
+            return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive" and ball_at_rest(sc, p)), self.last
 
     def _search(self, sc: Scene, lost_for: float) -> Decision:
         """Hold position; turn toward the performer's last position, then sweep."""
