@@ -315,7 +315,7 @@ def test_beside_a_running_performer_the_defender_can_overtake_it_but_never_close
 
 def test_a_rolling_ball_is_met_not_kept_out_of():
     """Beside the ball, behind the performer's reach: at rest the ball has a keep-out, so the
-    blocking point is one whose straight way clears it (far down the line); once the ball rolls
+    blocking point is the farthest of the line (none nearer has a straight way clear of it); once the ball rolls
     toward the goal it is what the defender blocks: the point is just ahead of the ball, in its
     way, and the defender heads into the line."""
     ball, goal, me = (0.0, 0.0), (3.0, 0.0), (0.2, -0.45)
@@ -330,8 +330,8 @@ def test_a_rolling_ball_is_met_not_kept_out_of():
         vx, vy = _odometry_velocity(sc.pose, tw)
         if vel != (0.0, 0.0):
             assert vy > 0.1 and vx > 0.0  # into the line, ahead of the ball
-    assert targets[(0.0, 0.0)] > 2.0  # at rest: far enough that the way clears the ball
-    assert targets[(0.45, 0.0)] < 1.0  # rolling: in the ball's way
+    assert targets[(0.0, 0.0)] >= P.standoff_max - 1e-6  # at rest: the farthest (no way there clears the ball)
+    assert targets[(0.45, 0.0)] <= P.standoff_min + 0.15 < P.standoff_max  # rolling: in the ball's way
 
 
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():

@@ -55,6 +55,7 @@ import threading
 from dataclasses import dataclass, field
 
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
+from robot.config import DefenderSection
 from robot.kinematics import Twist
 from inference.estimation import cut_by_side
 
@@ -74,24 +75,28 @@ MOVERS = {BALL: "ball_vel", PERFORMER: "performer_vel"}
 CUT_KEEP = 0.8
 
 XY = tuple[float, float]
+#: The config section's defaults (the fields a robot's config sets).
+_CONFIG = DefenderSection()
 
 
 @dataclass(frozen=True)
 class DefenderParams:
-    """Tuning of the defender (m, m/s, rad/s, s). Keep-out radii are centre to centre."""
+    """Tuning of the defender (m, m/s, rad/s, s). Keep-out radii are centre to centre. The
+    fields a robot's config sets (``[defender]``, :class:`robot.config.DefenderSection`) default
+    to that section's defaults: one definition of each."""
 
-    max_speed: float = 0.8  # m/s
-    max_turn: float = 1.5  # rad/s
+    max_speed: float = _CONFIG.max_speed  # m/s
+    max_turn: float = _CONFIG.max_turn  # rad/s
     gain: float = 2.0  # (m/s) per m of target error
     turn_gain: float = 2.5  # (rad/s) per rad of bearing
     arrive_tol: float = 0.04  # m: no creeping round the target
-    standoff_min: float = 0.6  # m from the ball
-    standoff_max: float = 2.5  # m from the ball: the farthest blocking point
+    standoff_min: float = _CONFIG.standoff_min  # m from the ball
+    standoff_max: float = _CONFIG.standoff_max  # m from the ball: the farthest blocking point
     goal_margin: float = 0.3  # m: a shot's blocking point stays this far in front of the goal
     ball_speed: float = 0.5  # m/s: how fast a ball that leaves now is taken to travel
     lead_margin_s: float = 0.3  # s: the blocking point is reached this long before that ball
-    keepout_performer: float = 0.55  # m
-    keepout_teammate: float = 0.5  # m
+    keepout_performer: float = _CONFIG.keepout_performer  # m
+    keepout_teammate: float = _CONFIG.keepout_teammate  # m
     keepout_ball: float = 0.42  # m, except for the reactive strategy, which goes for the ball
     slide_margin: float = 0.15  # m: within this of a keep-out rim it only slides round
     detour_margin: float = 0.1  # m: a body in the way is passed this far outside its slide band
