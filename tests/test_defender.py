@@ -307,10 +307,26 @@ def test_beside_a_running_performer_the_defender_can_overtake_it_but_never_close
         assert math.hypot(vx, vy) <= fastest + 1e-9
         if vel is not None:
             assert vx > 0.45  # faster than the performer: it can get ahead
-    # The performer running AT the defender gives no extra speed toward it.
+    # The performer running AT the defender: no speed toward it, and it gives way.
     sc = Scene(pose, performer=perf, performer_vel=(0.0, -0.45))
     vx, vy = _odometry_velocity(pose, drive_twist(sc, Decision(target, math.pi / 2, "t"), P))
-    assert vy <= 1e-9 and math.hypot(vx, vy) <= P.near_speed + 1e-9
+    assert vy <= -0.45 + 1e-9 and math.hypot(vx, vy) <= P.max_speed + 1e-9
+
+
+def test_a_performer_coming_at_the_defender_is_given_way():
+    """The performer walks at a holding defender inside its slide band at 0.3 m/s: the defender
+    moves off at least as fast; with a teammate right behind it, it does not back into that one."""
+    pose = (0.0, 0.0, 0.0)
+    perf = (0.65, 0.0)
+    sc = Scene(pose, performer=perf, performer_vel=(-0.3, 0.0))
+    vx, vy = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
+    assert vx <= -0.3 + 1e-9 and math.hypot(vx, vy) <= P.max_speed + 1e-9
+    boxed = Scene(pose, performer=perf, performer_vel=(-0.3, 0.0), objects={"teammate1": (-0.6, 0.0)})
+    vx, vy = _odometry_velocity(pose, drive_twist(boxed, Decision(None, 0.0, "hold"), P))
+    assert vx >= -1e-9  # no closing on the teammate behind it
+    still = Scene(pose, performer=perf, performer_vel=(0.0, 0.0))
+    tw = drive_twist(still, Decision(None, 0.0, "hold"), P)
+    assert tw.vx == 0.0 and tw.vy == 0.0  # a standing performer there: it holds
 
 
 def test_a_rolling_ball_is_met_not_kept_out_of():

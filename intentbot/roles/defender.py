@@ -36,8 +36,9 @@ as the defender itself knows them): a target inside a keep-out disc grown by :fu
 is moved to that rim; it closes on a body no faster than :func:`approach_limit` (slowing down
 before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``
 faster than the body itself moves that way (a standing teammate: ``near_speed``; a performer
-running beside the defender can be overtaken, not only followed), and inside the disc it backs
-out, never toward another body; the ball is kept out of only while it is at rest
+running beside the defender can be overtaken, not only followed), it gives way to a body that
+comes at it (the performer does not know it is there), and inside the disc it backs out, never
+toward another body; the ball is kept out of only while it is at rest
 (:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block); a body in the straight way to the
 target is passed on its tangent, ``detour_margin`` outside the slide band, at full speed
 (:func:`detour`), not followed along its rim. A body so near that its floor
@@ -397,8 +398,9 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     too with ``avoid_ball``; positions as the defender knows them): it closes on a body no faster
     than :func:`approach_limit`, within ``slide_margin`` of a rim it slides round (head-on: on
     the left, a fixed side so it does not dither) at most ``near_speed`` plus the body's own
-    speed in the direction it moves (:func:`body_velocities`), and inside a disc it backs out
-    (never toward another body)."""
+    speed in the direction it moves (:func:`body_velocities`), gives way to a body that comes at
+    it there (moves off at least as fast as it comes), and inside a disc it backs out (never
+    toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
@@ -412,7 +414,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             dw = math.hypot(ex, ey)
             if dw > 1e-9:
                 vx, vy = ex / dw * v, ey / dw * v
-    limits, near = [], []
+    limits, near, gives = [], [], []
     backx = backy = 0.0
     for ((cx, cy), r), body_v in zip(obstacles(scene, params, ball=avoid_ball),
                                      body_velocities(scene, params, ball=avoid_ball)):
@@ -429,6 +431,15 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = vx - toward * nx, vy - toward * ny  # slide round, never closer
                 if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left
                     vx, vy = -ny * speed, nx * speed
+            coming = min(params.max_speed, -(body_v[0] * nx + body_v[1] * ny))  # its own speed toward the defender
+            if coming > 0.0:
+                gives.append((nx, ny, coming))
+                away = -(vx * nx + vy * ny)
+                if coming > away:
+                    # Give way: a body that comes at the defender (the performer does not know
+                    # it is there) is not waited for; it moves off at least as fast (the limits
+                    # below still keep it from backing into another body).
+                    vx, vy = vx - (coming - away) * nx, vy - (coming - away) * ny
         if d < r:
             back = min(params.max_speed, params.gain * (r - d))
             backx, backy = backx - back * nx, backy - back * ny
@@ -444,6 +455,18 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             cap = min(cap, params.near_speed + max(0.0, (bvx * vx + bvy * vy) / v))
     if v > cap:
         vx, vy = vx / v * cap, vy / v * cap
+    for nx, ny, coming in gives:
+        # The speed limits above scale the whole velocity; giving way keeps its share: the part
+        # along the rim is what gives (within max_speed), and only while no body is closed on.
+        away = -(vx * nx + vy * ny)
+        if away < coming - 1e-12:
+            tx, ty = vx + away * nx, vy + away * ny  # the part along the rim
+            t = math.hypot(tx, ty)
+            room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
+            k = min(1.0, room / t) if t > 1e-12 else 0.0
+            wx, wy = tx * k - coming * nx, ty * k - coming * ny
+            if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim in limits):
+                vx, vy = wx, wy
     wz = 0.0
     if decision.heading is not None:
         err = _wrap(decision.heading - th)
