@@ -175,24 +175,12 @@ def _facing(scene: Scene) -> float | None:
     return _wrap(best)
 
 
-def obstacles(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float]]:
-    """Keep-out discs ((centre, radius) m): the performer and each known teammate, and with
-    ``ball`` the ball (a defender on its way to a blocking point must not touch it first)."""
-    obs = []
-    if ball and scene.ball is not None:
-        obs.append((scene.ball, params.keepout_ball))
-    if scene.performer is not None:
-        obs.append((scene.performer, params.keepout_performer))
-    for mate in (TEAMMATE1, TEAMMATE2):
-        if mate in scene.objects:
-            obs.append((scene.objects[mate], params.keepout_teammate))
-    return obs
-
-
-def body_velocities(scene: Scene, params: DefenderParams, ball: bool = False) -> list[XY]:
-    """The velocity (m/s, odometry frame) of each body of :func:`obstacles` (same order): the
-    ball's and the performer's as measured (capped at ``max_speed``: a jump of a track is not a
-    body running), the teammates' zero."""
+def bodies(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float, XY]]:
+    """The bodies the defender keeps out of: (centre m, keep-out radius m, velocity m/s), odometry
+    frame: the performer and each known teammate, and with ``ball`` the ball (a defender on its
+    way to a blocking point must not touch it first). Velocities: the ball's and the performer's
+    as measured (capped at ``max_speed``: a jump of a track is not a body running; unknown:
+    zero), the teammates' zero."""
     def capped(v: XY | None) -> XY:
         if v is None:
             return 0.0, 0.0
@@ -201,13 +189,18 @@ def body_velocities(scene: Scene, params: DefenderParams, ball: bool = False) ->
 
     out = []
     if ball and scene.ball is not None:
-        out.append(capped(scene.ball_vel))
+        out.append((scene.ball, params.keepout_ball, capped(scene.ball_vel)))
     if scene.performer is not None:
-        out.append(capped(scene.performer_vel))
+        out.append((scene.performer, params.keepout_performer, capped(scene.performer_vel)))
     for mate in (TEAMMATE1, TEAMMATE2):
         if mate in scene.objects:
-            out.append((0.0, 0.0))
+            out.append((scene.objects[mate], params.keepout_teammate, (0.0, 0.0)))
     return out
+
+
+def obstacles(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float]]:
+    """The keep-out discs ((centre, radius) m) of :func:`bodies`."""
+    return [(c, r) for c, r, _ in bodies(scene, params, ball)]
 
 
 def clearance(params: DefenderParams) -> float:
@@ -398,7 +391,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     too with ``avoid_ball``; positions as the defender knows them): it closes on a body no faster
     than :func:`approach_limit`, within ``slide_margin`` of a rim it slides round (head-on: on
     the left, a fixed side so it does not dither) at most ``near_speed`` plus the body's own
-    speed in the direction it moves (:func:`body_velocities`), gives way to a body that comes at
+    speed in the direction it moves (:func:`bodies`), gives way to a body that comes at
     it there (moves off at least as fast as it comes), and inside a disc it backs out (never
     toward another body)."""
     x, y, th = scene.pose
@@ -416,8 +409,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = ex / dw * v, ey / dw * v
     limits, near, gives = [], [], []
     backx = backy = 0.0
-    for ((cx, cy), r), body_v in zip(obstacles(scene, params, ball=avoid_ball),
-                                     body_velocities(scene, params, ball=avoid_ball)):
+    for (cx, cy), r, body_v in bodies(scene, params, ball=avoid_ball):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
