@@ -38,10 +38,10 @@ before the rim), within ``slide_margin`` of the rim it only slides round, at mos
 faster than the body itself moves that way (a standing teammate: ``near_speed``; a performer
 running beside the defender can be overtaken, not only followed), it gives way to a body that
 comes at it (the performer does not know it is there), and inside the disc it backs out, never
-toward another body; the ball is kept out of only while it is at rest
-(:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block); a body in the straight way to the
-target is passed on its tangent, ``detour_margin`` outside the slide band, at full speed
-(:func:`detour`), not followed along its rim. A body so near that its floor
+toward another body; the ball is kept out of only while it is at rest (:func:`ball_at_rest`: a
+moving ball is what the defender blocks, and meeting it is the block); a body in the straight
+way to the target is passed on its tangent, ``detour_margin`` outside the slide band, at full
+speed (:func:`detour`), not followed along its rim. A body so near that its floor
 contact is below the image is kept no farther than the image's bottom row allows
 (:meth:`ObjectMemory.cut_range`), not at the range it was last measured at.
 
@@ -55,8 +55,8 @@ import math
 import threading
 from dataclasses import dataclass, field
 
-from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
 from robot.config import DefenderSection
+from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
 from robot.kinematics import Twist
 from inference.estimation import cut_by_side
 
