@@ -69,8 +69,8 @@ PASS_MATES = {"PassToTeammate1": TEAMMATE1, "PassToTeammate2": TEAMMATE2}
 #: Radius (m) by which an object's centre lies behind its nearest floor contact, along the ray.
 OBJECT_RADII = {BALL: 0.11, PERFORMER: 0.2, TEAMMATE1: 0.2, TEAMMATE2: 0.2, BLUE_GOAL: 0.0, YELLOW_GOAL: 0.0}
 STATIC = (BLUE_GOAL, YELLOW_GOAL, TEAMMATE1, TEAMMATE2)
-#: The objects that move, and the ObjectMemory attribute that holds each one's velocity.
-MOVERS = {BALL: "ball_vel", PERFORMER: "performer_vel"}
+#: The objects that move: ObjectMemory keeps a velocity for each.
+MOVERS = (BALL, PERFORMER)
 #: A static object seen only cut by an image side: a cut box narrower than this share of the
 #: widest seen so far does not move its estimate.
 CUT_KEEP = 0.8
@@ -503,10 +503,17 @@ class ObjectMemory:
         self.static_alpha, self.vel_tau_s, self.fresh_s = static_alpha, vel_tau_s, fresh_s
         self.pos: dict[str, XY] = {}
         self.seen_at: dict[str, float] = {}
-        self.ball_vel: XY | None = None
-        self.performer_vel: XY | None = None
+        self.vel: dict[str, XY] = {}  # each mover's velocity (m/s, odometry frame), low-passed
         self.whole: set[str] = set()  # static objects seen whole (not cut by an image side) at least once
         self.cut_width: dict[str, float] = {}  # static objects seen only cut: the widest box so far (px)
+
+    @property
+    def ball_vel(self) -> XY | None:
+        return self.vel.get(BALL)
+
+    @property
+    def performer_vel(self) -> XY | None:
+        return self.vel.get(PERFORMER)
 
     def floor_point(self, track) -> XY | None:
         """A track's object centre in the robot frame (m), or None (above the horizon, or cut by
@@ -591,10 +598,10 @@ class ObjectMemory:
                 if dt > 1e-3:
                     raw = ((q[0] - old[0]) / dt, (q[1] - old[1]) / dt)
                     k = min(1.0, dt / self.vel_tau_s)
-                    v = getattr(self, MOVERS[name]) or (0.0, 0.0)
-                    setattr(self, MOVERS[name], (v[0] + k * (raw[0] - v[0]), v[1] + k * (raw[1] - v[1])))
+                    v = self.vel.get(name) or (0.0, 0.0)
+                    self.vel[name] = (v[0] + k * (raw[0] - v[0]), v[1] + k * (raw[1] - v[1]))
             elif name in MOVERS:
-                setattr(self, MOVERS[name], (0.0, 0.0))
+                self.vel[name] = (0.0, 0.0)
             self.pos[name] = q
             self.seen_at[name] = now
 
