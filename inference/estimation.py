@@ -131,9 +131,15 @@ def apparent_range(t: Track, name: str, field: FieldSpec, intr: Intrinsics, hidd
     return intr.fx * 2.0 * radius / max(t.width, 2.0)
 
 
+def _sides_reached(t: Track, intr: Intrinsics) -> tuple[bool, bool]:
+    """Whether ``t``'s image box reaches the left and the right side of the image (within
+    ``_EDGE_PX``)."""
+    return t.u - t.width / 2.0 <= _EDGE_PX, t.u + t.width / 2.0 >= intr.width - 1 - _EDGE_PX
+
+
 def cut_by_side(t: Track, intr: Intrinsics) -> bool:
     """Whether ``t``'s image box reaches a left or right side of the image (it may be cut)."""
-    return t.u - t.width / 2.0 <= _EDGE_PX or t.u + t.width / 2.0 >= intr.width - 1 - _EDGE_PX
+    return any(_sides_reached(t, intr))
 
 
 def bottom_hidden(t: Track, others, edge_px: float = 2.0) -> bool:
@@ -202,11 +208,21 @@ def observer_point(t: Track, name: str, field: FieldSpec, intr: Intrinsics, moun
     lower edge one of ``others``, the frame's tracks, hides: :func:`bottom_hidden`) along the
     bearing of its image column (a goal partly hidden behind ``performer``: the column of the
     union of both boxes, :func:`_unhidden_column`), the camera ``mount.forward`` ahead of the
-    centre."""
+    centre. A teammate whose width a side of the image or a nearer body cut is ranged by its
+    lowest row instead (:func:`hidden_body_point`)."""
     # The pinhole makes fx * D / w the depth along the optical axis, and an object off the image
     # centre is then thrown inward by cos(bearing) when read as a range along its bearing; the
     # depth reading was measured worse on the geometric Table 2 (seeds 0-19: 85/95/95/100 % vs
     # 95/95/100/100 % for the range along the bearing), so the range is kept along the bearing.
+    if name in (TEAMMATE1, TEAMMATE2) and t.bottom < intr.height - 1 - _EDGE_PX:
+        # A teammate cut by a side of the image, or partly behind a nearer body, has lost width:
+        # by its width a sliver 10 px wide of one 3 m away read 11 m (rendered), and the memory
+        # kept that point while it was out of view. Its lowest row still stands on the floor.
+        side = side_cut(t, intr) or hidden_side(t, others)
+        if side:
+            q = hidden_body_point(t, side, field.teammate_radius, intr, mount)
+            if q is not None:
+                return q
     hidden = name in (YELLOW_GOAL, BLUE_GOAL) and bottom_hidden(t, others)
     z = apparent_range(t, name, field, intr, hidden)
     u = _unhidden_column(t, performer) if (performer is not None and name in (YELLOW_GOAL, BLUE_GOAL)) else t.u
@@ -254,28 +270,36 @@ def hidden_side(perf: Track, others) -> int:
     return 0
 
 
-def hidden_performer_point(perf: Track, side: int, field: FieldSpec, intr: Intrinsics,
-                           mount: CameraMount, cut: float = CUT_WIDTH) -> tuple[float, float] | None:
-    """Floor position (m, observer frame) of a performer partly hidden on ``side`` (+1 right, -1
-    left of its image box; 0 not known) by a nearer object, when that cut its width: narrower
-    than ``cut`` (:data:`CUT_WIDTH`) of a whole body standing on its lowest row. It is then ranged by that
-    row on the floor (the camera's mount; the body's radius behind the near contact), and its
-    column is that of a whole body's width from its edge that is not hidden (side 0: its box's
-    centre). None when the width is not cut (a box that still spans the body: its width ranges
-    it better) or the row is at or above the horizon."""
-    c = floor_centre_of(perf.u, perf.bottom, field.robot_radius, mount, intr)
+def hidden_body_point(t: Track, side: int, radius: float, intr: Intrinsics, mount: CameraMount,
+                      cut: float = CUT_WIDTH) -> tuple[float, float] | None:
+    """Floor position (m, observer frame) of an upright cylinder of ``radius`` m (a performer, a
+    teammate) whose image box lost width on ``side`` (+1 right, -1 left of its box; 0 not known):
+    a nearer object hides it there, or a side of the image cuts it. Only when the box is
+    narrower than ``cut`` (:data:`CUT_WIDTH`) of a whole body standing on its lowest row: it is
+    then ranged by that row on the floor (the camera's mount; the radius behind the near
+    contact), and its column is that of a whole body's width from its edge that is not hidden
+    (side 0: its box's centre). None when the width is not cut (a box that still spans the body:
+    its width ranges it better) or the row is at or above the horizon."""
+    c = floor_centre_of(t.u, t.bottom, radius, mount, intr)
     if c is None:
         return None
-    w = width_on_floor(c[0], c[1], field.robot_radius, mount, intr)
-    if w is None or perf.width >= cut * w:
+    w = width_on_floor(c[0], c[1], radius, mount, intr)
+    if w is None or t.width >= cut * w:
         return None
     if side == 0:
-        u = perf.u
+        u = t.u
     else:
-        u = (perf.u - perf.width / 2.0 + w / 2.0) if side > 0 else (perf.u + perf.width / 2.0 - w / 2.0)
+        u = (t.u - t.width / 2.0 + w / 2.0) if side > 0 else (t.u + t.width / 2.0 - w / 2.0)
     r = math.hypot(c[0] - mount.forward, c[1])
     b = azimuth_of_column(u, intr)
     return mount.forward + r * math.cos(b), r * math.sin(b)
+
+
+def side_cut(t: Track, intr: Intrinsics) -> int:
+    """Which side of the image cuts ``t``'s box: +1 the right, -1 the left, 0 neither (a box as
+    wide as the image counts as neither: no edge of the body is seen)."""
+    left, right = _sides_reached(t, intr)
+    return 0 if left == right else (1 if right else -1)
 
 
 def point_direction(dx: float, dy: float) -> float:

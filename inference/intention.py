@@ -73,7 +73,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 from inference.estimation import (_EDGE_PX, CUT_WIDTH, HEADING_MODES, SEEN_OBJECTS, SLIVER_WIDTH,
-                                  PerformerViewEstimator, _best, hidden_performer_point, hidden_side, observer_point,
+                                  PerformerViewEstimator, _best, hidden_body_point, hidden_side, observer_point,
                                   wrap)
 from inference.memory import ZERO, ObjectMemory, compose, displacement, inverse, move_point
 from inference.reliability import EQUAL_EPS, ReliabilityTracker
@@ -576,14 +576,14 @@ class IntentionEngine:
         not its size: the range is kept from the memory (the last sighting not cut, moved by the
         observer's motion) and only the bearing is new. Partly hidden by a nearer object (a ball
         in front of it, a teammate; ``others``: the frame's tracks) its width is cut too: it is
-        ranged by its lowest row on the floor instead (:func:`hidden_performer_point`); so is a
+        ranged by its lowest row on the floor instead (:func:`hidden_body_point`); so is a
         sliver of a body (``SLIVER_WIDTH``) whatever hides it."""
         left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
         if t.visibility != Visibility.PARTIAL or (left > _EDGE_PX and right < self.intr.width - 1 - _EDGE_PX):
             self._whole.add(t.track_id)
             side = hidden_side(t, others)
-            q = hidden_performer_point(t, side, self.field, self.intr, self.mount,
-                                       CUT_WIDTH if side else SLIVER_WIDTH)
+            q = hidden_body_point(t, side, self.field.robot_radius, self.intr, self.mount,
+                                  CUT_WIDTH if side else SLIVER_WIDTH)
             if q is not None:
                 self.hidden_sightings += 1
                 return q

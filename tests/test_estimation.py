@@ -368,7 +368,7 @@ def test_a_performer_partly_behind_the_ball_is_ranged_by_its_floor_row_not_its_c
     from robot.config import load_config
     from sim_backend.sim_camera import RenderedCamera
     from sim_backend.world import World
-    from inference.estimation import hidden_performer_point, hidden_side, observer_point
+    from inference.estimation import hidden_body_point, hidden_side, observer_point
     from robot.field import WorldLayout
 
     cfg = load_config()
@@ -386,7 +386,7 @@ def test_a_performer_partly_behind_the_ball_is_ranged_by_its_floor_row_not_its_c
     truth = math.hypot(dx, dy)
     side = hidden_side(perf, tracks)
     assert side == 1  # the ball is on its right, in front
-    q = hidden_performer_point(perf, side, FieldSpec(), intr, mount)
+    q = hidden_body_point(perf, side, FieldSpec().robot_radius, intr, mount)
     assert q is not None and abs(math.hypot(*q) - truth) < 0.25, (q, truth)
     by_width = observer_point(perf, "performer", FieldSpec(), intr, mount)
     assert math.hypot(*by_width) - truth > 0.5  # what it was ranged at before
@@ -394,8 +394,53 @@ def test_a_performer_partly_behind_the_ball_is_ranged_by_its_floor_row_not_its_c
     assert abs(math.atan2(q[1], q[0]) - bearing) < math.radians(1.5)
 
 
+@pytest.mark.rendered
+@pytest.mark.parametrize("bearing_deg", [30.0, 32.0])
+def test_a_teammate_cut_by_the_side_of_the_image_is_ranged_by_its_floor_row(bearing_deg):
+    """Rendered: a teammate 3 m away at the left side of the image, only a slice of it in view
+    (22 px, then 10 px of about 50). By its width it reads 5 m and 11 m away (a memory kept
+    such a point 8 m off while the observer looked elsewhere); by its lowest row, within 0.15 m."""
+    from perception.pipeline import Perception
+    from robot.config import load_config
+    from sim_backend.sim_camera import RenderedCamera
+    from sim_backend.world import World
+    from inference.estimation import apparent_range, observer_point, side_cut
+    from robot.field import WorldLayout
+
+    cfg = load_config()
+    intr, mount = cfg.intrinsics(), cfg.mount()
+    me = Pose2D(-2.0, -1.0, 0.0)
+    b = math.radians(bearing_deg)
+    mate = (me.x + mount.forward + 3.0 * math.cos(b), me.y + 3.0 * math.sin(b))
+    world = World(layout=WorldLayout(observer=me, performer=Pose2D(2.5, -1.8, 0.0), ball=(2.5, -1.5),
+                                     teammate1=mate, teammate2=(2.8, 1.8)))
+    try:
+        dets, _ = Perception.from_config(cfg).process(RenderedCamera(world, "observer", intr, mount).capture())
+    finally:
+        world.close()
+    tracks = [_detected(i, d.name, d) for i, d in enumerate(dets.detections)]
+    t = next(t for t in tracks if t.name == "teammate1")
+    assert side_cut(t, intr) == -1
+    q = observer_point(t, "teammate1", FieldSpec(), intr, mount, None, tracks)
+    truth = (mate[0] - me.x, mate[1] - me.y)
+    assert math.hypot(q[0] - truth[0], q[1] - truth[1]) < 0.15, (q, truth)
+    assert apparent_range(t, "teammate1", FieldSpec(), intr) - math.hypot(*truth) > 1.5  # by its width
+
+
+def test_side_cut_names_the_side_of_the_image_that_cuts_a_box():
+    from inference.estimation import side_cut
+
+    def box(left, width):
+        return Track(1, "teammate1", TrackStatus.CONFIRMED, left + width / 2.0, 50.0, 60.0, width, 20.0)
+
+    assert side_cut(box(0, 12), INTR) == -1
+    assert side_cut(box(INTR.width - 12, 12), INTR) == 1
+    assert side_cut(box(100, 30), INTR) == 0
+    assert side_cut(box(0, INTR.width), INTR) == 0  # both sides: no edge of the body is seen
+
+
 def test_a_box_still_as_wide_as_the_body_keeps_its_width_and_a_farther_ball_hides_nothing():
-    from inference.estimation import hidden_performer_point, hidden_side
+    from inference.estimation import hidden_body_point, hidden_side
 
     field = FieldSpec()
     # a performer 3 m ahead, its box as wide as a whole body there (the geometric camera keeps it)
@@ -409,7 +454,7 @@ def test_a_box_still_as_wide_as_the_body_keeps_its_width_and_a_farther_ball_hide
     assert hidden_side(perf, [perf, near_ball]) == 1
     assert hidden_side(perf, [perf, far_ball]) == 0  # behind it: the performer hides the ball
     assert hidden_side(perf, [perf, goal]) == 0  # a goal is never in front of a performer
-    assert hidden_performer_point(perf, 1, field, INTR, MOUNT) is None  # not cut: its width ranges it
+    assert hidden_body_point(perf, 1, field.robot_radius, INTR, MOUNT) is None  # not cut: its width ranges it
 
 
 def test_in_a_dropped_frame_the_coasting_boxes_still_say_who_hides_whom():
