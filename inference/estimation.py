@@ -249,24 +249,24 @@ CUT_WIDTH = 0.9
 SLIVER_WIDTH = 0.3
 
 
-def hidden_side(perf: Track, others) -> int:
-    """Which side of ``perf``'s image box a NEARER object hides (its box meets the performer's,
-    within 2 px, on overlapping rows, and its lowest row is at least as low: it stands nearer on
-    the floor): +1 the right, -1 the left, 0 none. ``others``: the frame's other tracks; one
-    counts when its box is as fresh as the performer's (seen since; in a dropped frame every
-    track coasts, and the boxes still say who hides whom)."""
-    left, right = perf.u - perf.width / 2.0, perf.u + perf.width / 2.0
-    top, bottom = perf.bottom - perf.height, perf.bottom
+def hidden_side(body: Track, others) -> int:
+    """Which side of ``body``'s image box (a performer's, a teammate's) a NEARER object hides (its
+    box meets the body's, within 2 px, on overlapping rows, and its lowest row is at least as
+    low: it stands nearer on the floor): +1 the right, -1 the left, 0 none. ``others``: the
+    frame's other tracks; one counts when its box is as fresh as the body's (seen since; in a
+    dropped frame every track coasts, and the boxes still say who hides whom)."""
+    left, right = body.u - body.width / 2.0, body.u + body.width / 2.0
+    top, bottom = body.bottom - body.height, body.bottom
     for o in others:
-        if (o is perf or o.name not in OCCLUDERS or o.status not in _USABLE
-                or o.since_seen_s > perf.since_seen_s + 1e-9):
+        if (o is body or o.name not in OCCLUDERS or o.status not in _USABLE
+                or o.since_seen_s > body.since_seen_s + 1e-9):
             continue
         ol, orr = o.u - o.width / 2.0, o.u + o.width / 2.0
         if ol > right + 2.0 or orr < left - 2.0 or o.bottom - o.height > bottom or o.bottom < top:
             continue
-        if o.bottom + 0.5 < perf.bottom:
-            continue  # farther: the performer hides it, not the other way round
-        return 1 if o.u > perf.u else -1
+        if o.bottom + 0.5 < body.bottom:
+            continue  # farther: the body hides it, not the other way round
+        return 1 if o.u > body.u else -1
     return 0
 
 

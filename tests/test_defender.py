@@ -273,6 +273,35 @@ def test_a_performer_cut_by_the_image_bottom_is_kept_near_not_at_its_old_range()
     assert abs(math.hypot(*role2.memory.pos["performer"]) - bound) < 1e-9
 
 
+def test_a_performer_walking_in_below_the_image_bottom_is_ranged_by_its_width_and_given_way():
+    """The geometric camera sees a performer walk straight at the defender from 0.75 m to 0.45 m
+    at 0.3 m/s; from about 0.57 m its floor contact is below the image. Ranged by its width it is
+    kept within 0.06 m of where it is and known to come at the defender, so a holding defender
+    gives way; held at the image bottom's bound, it stood at 0.57 m, coming at zero speed."""
+    from robot.field import Pose2D
+    from sim_backend.geometric_camera import measure
+    from sim_backend.state import WorldState
+
+    role = DefenderRole(MOUNT, INTR)
+    cut = 0
+    for k in range(11):
+        t = 0.1 * k
+        x = 0.75 - 0.3 * t
+        state = WorldState(robots={"observer": Pose2D(0.0, 0.0, 0.0), "performer": Pose2D(x, 0.02, 0.0)},
+                           ball=(2.5, -1.5), teammates={"teammate1": (2.5, 1.8), "teammate2": (2.8, 1.8)})
+        d = next(d for d in measure(state, "observer", MOUNT, INTR).detections if d.name == "performer")
+        cut += d.bottom >= INTR.height - 1.5
+        tr = Track(2, "performer", TrackStatus.CONFIRMED, d.u, d.v, d.bottom, d.bbox[2], d.bbox[3],
+                   age_s=1.0, since_seen_s=0.0)
+        role.on_tracks(TrackFrame(t, k + 1, INTR.width, INTR.height, (tr,)), t)
+        assert math.dist(role.memory.pos["performer"], (x, 0.02)) < 0.06, (t, role.memory.pos["performer"])
+    assert cut >= 3  # the last frames' contact is below the image
+    vx, vy = role.memory.performer_vel
+    assert -vx > 0.15  # coming at the defender (at 0.3 m/s)
+    tw = drive_twist(role.scene(1.0), Decision(None, 0.0, "hold"), P)
+    assert tw.vx < -0.15  # it gives way
+
+
 def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():
     """A goal seen only cut by the image's right side stands in until it is seen whole; a sliver
     at that edge (the goal's end, not its centre) does not move it; the first whole box replaces

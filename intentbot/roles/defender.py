@@ -56,7 +56,7 @@ import threading
 from dataclasses import dataclass, field
 
 from robot.config import DefenderSection
-from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, segment_distance
+from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, segment_distance
 from robot.kinematics import Twist
 from inference.estimation import cut_by_side
 
@@ -66,6 +66,8 @@ STRATEGIES = ("intention", "reactive", "oracle", "still")
 SHOT_GOALS = {"ShootBlue": BLUE_GOAL, "ShootYellow": YELLOW_GOAL}
 #: Intention -> the teammate it passes to.
 PASS_MATES = {"PassToTeammate1": TEAMMATE1, "PassToTeammate2": TEAMMATE2}
+#: The field's bodies (their sizes: a near body is ranged by its width).
+FIELD = FieldSpec()
 #: Radius (m) by which an object's centre lies behind its nearest floor contact, along the ray.
 OBJECT_RADII = {BALL: 0.11, PERFORMER: 0.2, TEAMMATE1: 0.2, TEAMMATE2: 0.2, BLUE_GOAL: 0.0, YELLOW_GOAL: 0.0}
 STATIC = (BLUE_GOAL, YELLOW_GOAL, TEAMMATE1, TEAMMATE2)
@@ -537,6 +539,21 @@ class ObjectMemory:
         p = pixel_to_floor(track.u, self.intr.height - 1.0, self.mount, self.intr)
         return None if p is None else math.hypot(*self._centre(track.name, p))
 
+    def near_body_point(self, track, bound: float | None) -> XY | None:
+        """For a performer or teammate so near that the image's bottom edge cuts its box
+        (``bound``: :meth:`cut_range`, None when it is not cut), whose box no side of the image
+        cuts: its centre in the robot frame (m) ranged by its width
+        (:func:`inference.estimation.observer_point`), no farther than ``bound``. Else None. Its
+        last range held at a bound 0.57 m away kept a performer that walked on to 0.45 m where
+        it was, coming at the defender at zero speed, so nothing gave way."""
+        if bound is None or track.name not in (PERFORMER, TEAMMATE1, TEAMMATE2) or cut_by_side(track, self.intr):
+            return None
+        from inference.estimation import observer_point
+
+        q = observer_point(track, track.name, FIELD, self.intr, self.mount)
+        d = math.hypot(*q)
+        return q if d <= bound or d < 1e-6 else (q[0] * bound / d, q[1] * bound / d)
+
     @staticmethod
     def _centre(name: str, p: XY) -> XY:
         r = OBJECT_RADII.get(name, 0.0)
@@ -558,13 +575,16 @@ class ObjectMemory:
         for name, t in best.items():
             p = self.floor_point(t)
             old = self.pos.get(name)
+            # Seen, but its floor contact is below the image (near) or unmeasurable: a body seen
+            # whole across is ranged by its width; else the new bearing at the last known range
+            # (it is still in view, not lost), no farther than a contact below the image allows
+            # (an object coming nearer must not be kept far).
+            bound = self.cut_range(t) if p is None and t.bottom >= self.intr.height - 1.5 else None
             if p is None:
-                # seen, but its floor contact is below the image (near) or unmeasurable: the new
-                # bearing at the last known range (it is still in view, not lost), no farther than
-                # a contact below the image allows (an object coming nearer must not be kept far)
+                p = self.near_body_point(t, bound)
+            if p is None:
                 from inference.view import azimuth_of_column
 
-                bound = self.cut_range(t) if t.bottom >= self.intr.height - 1.5 else None
                 rng = math.hypot(old[0] - x, old[1] - y) if old is not None else None
                 if bound is not None:
                     rng = bound if rng is None else min(rng, bound)
