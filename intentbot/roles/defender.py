@@ -42,8 +42,9 @@ toward another body; the ball is kept out of only while it is at rest (:func:`ba
 moving ball is what the defender blocks, and meeting it is the block); a body in the straight
 way to the target is passed on its tangent, ``detour_margin`` outside the slide band, at full
 speed (:func:`detour`), not followed along its rim. A body so near that its floor
-contact is below the image is kept no farther than the image's bottom row allows
-(:meth:`ObjectMemory.cut_range`), not at the range it was last measured at.
+contact is below the image is ranged by its width (:meth:`ObjectMemory.near_body_point`; when a
+side of the image cuts it too, at the range it was last measured at), and kept no farther than
+the image's bottom row allows (:meth:`ObjectMemory.cut_range`).
 
 When the performer is lost (not seen for ``lost_after_s``) the role holds position and searches:
 it turns toward the performer's last position, then sweeps. The daemon's arbiter still stops the
