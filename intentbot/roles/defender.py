@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from robot.config import DefenderSection
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, segment_distance
 from robot.kinematics import Twist
-from inference.estimation import cut_by_side
+from inference.estimation import cut_by_side, observer_point
 
 #: Strategy names (``intentbot bench defend``, the decision message's ``strategy``).
 STRATEGIES = ("intention", "reactive", "oracle", "still")
@@ -549,8 +549,6 @@ class ObjectMemory:
         it was, coming at the defender at zero speed, so nothing gave way."""
         if bound is None or track.name not in (PERFORMER, TEAMMATE1, TEAMMATE2) or cut_by_side(track, self.intr):
             return None
-        from inference.estimation import observer_point
-
         q = observer_point(track, track.name, FIELD, self.intr, self.mount)
         d = math.hypot(*q)
         return q if d <= bound or d < 1e-6 else (q[0] * bound / d, q[1] * bound / d)
