@@ -359,28 +359,35 @@ def _detected(i, name, det):
     return Track(i, name, TrackStatus.CONFIRMED, det.u, det.v, det.bottom, det.bbox[2], det.bbox[3])
 
 
+def _rendered_tracks(layout):
+    """One rendered frame of ``layout`` seen by its observer, through the shipped config's camera
+    and perception: (one confirmed track per detection, intrinsics, mount)."""
+    from perception.pipeline import Perception
+    from robot.config import load_config
+    from sim_backend.sim_camera import RenderedCamera
+    from sim_backend.world import World
+
+    cfg = load_config()
+    intr, mount = cfg.intrinsics(), cfg.mount()
+    world = World(layout=layout)
+    try:
+        dets, _ = Perception.from_config(cfg).process(RenderedCamera(world, "observer", intr, mount).capture())
+    finally:
+        world.close()
+    return [_detected(i, d.name, d) for i, d in enumerate(dets.detections)], intr, mount
+
+
 @pytest.mark.rendered
 def test_a_performer_partly_behind_the_ball_is_ranged_by_its_floor_row_not_its_cut_width():
     """Rendered: the performer 4.07 m from the observer with the ball 3.73 m away hiding its
     right side (the performer at the ball, seen past it). Its width is cut (23 px for about 28),
     so ranged by its width it is 0.75 m too far; by its lowest row on the floor, within 0.25 m."""
-    from perception.pipeline import Perception
-    from robot.config import load_config
-    from sim_backend.sim_camera import RenderedCamera
-    from sim_backend.world import World
     from inference.estimation import hidden_body_point, hidden_side, observer_point
     from robot.field import WorldLayout
 
-    cfg = load_config()
-    intr, mount = cfg.intrinsics(), cfg.mount()
     me = Pose2D(-2.375, -1.543, math.radians(39.98))
-    world = World(layout=WorldLayout(observer=me, performer=Pose2D(0.8, 1.0, 0.0), ball=(0.653, 0.649),
-                                     teammate1=(-1.843, -0.124), teammate2=(-0.943, 0.056)))
-    try:
-        dets, _ = Perception.from_config(cfg).process(RenderedCamera(world, "observer", intr, mount).capture())
-    finally:
-        world.close()
-    tracks = [_detected(i, d.name, d) for i, d in enumerate(dets.detections)]
+    tracks, intr, mount = _rendered_tracks(WorldLayout(observer=me, performer=Pose2D(0.8, 1.0, 0.0), ball=(0.653, 0.649),
+                                                       teammate1=(-1.843, -0.124), teammate2=(-0.943, 0.056)))
     perf = next(t for t in tracks if t.name == "performer")
     dx, dy = 0.8 - me.x, 1.0 - me.y
     truth = math.hypot(dx, dy)
@@ -400,25 +407,16 @@ def test_a_teammate_cut_by_the_side_of_the_image_is_ranged_by_its_floor_row(bear
     """Rendered: a teammate 3 m away at the left side of the image, only a slice of it in view
     (22 px, then 10 px of about 50). By its width it reads 5 m and 11 m away (a memory kept
     such a point 8 m off while the observer looked elsewhere); by its lowest row, within 0.15 m."""
-    from perception.pipeline import Perception
-    from robot.config import load_config
-    from sim_backend.sim_camera import RenderedCamera
-    from sim_backend.world import World
     from inference.estimation import apparent_range, observer_point, side_cut
+    from robot.config import load_config
     from robot.field import WorldLayout
 
-    cfg = load_config()
-    intr, mount = cfg.intrinsics(), cfg.mount()
     me = Pose2D(-2.0, -1.0, 0.0)
     b = math.radians(bearing_deg)
-    mate = (me.x + mount.forward + 3.0 * math.cos(b), me.y + 3.0 * math.sin(b))
-    world = World(layout=WorldLayout(observer=me, performer=Pose2D(2.5, -1.8, 0.0), ball=(2.5, -1.5),
-                                     teammate1=mate, teammate2=(2.8, 1.8)))
-    try:
-        dets, _ = Perception.from_config(cfg).process(RenderedCamera(world, "observer", intr, mount).capture())
-    finally:
-        world.close()
-    tracks = [_detected(i, d.name, d) for i, d in enumerate(dets.detections)]
+    forward = load_config().mount().forward
+    mate = (me.x + forward + 3.0 * math.cos(b), me.y + 3.0 * math.sin(b))
+    tracks, intr, mount = _rendered_tracks(WorldLayout(observer=me, performer=Pose2D(2.5, -1.8, 0.0), ball=(2.5, -1.5),
+                                                       teammate1=mate, teammate2=(2.8, 1.8)))
     t = next(t for t in tracks if t.name == "teammate1")
     assert side_cut(t, intr) == -1
     q = observer_point(t, "teammate1", FieldSpec(), intr, mount, None, tracks)
