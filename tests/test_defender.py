@@ -302,6 +302,26 @@ def test_a_performer_walking_in_below_the_image_bottom_is_ranged_by_its_width_an
     assert tw.vx < -0.15  # it gives way
 
 
+def test_an_oracle_told_late_holds_until_then_and_a_bad_delay_is_refused():
+    """``oracle_after_s``: the oracle holds as on unknown until that long after its first engaged
+    tick, then acts on the truth; a negative or non-finite delay is refused."""
+    role = DefenderRole(MOUNT, INTR, strategy="oracle", oracle="ShootYellow", oracle_after_s=1.0)
+    pose = (0.0, 0.0, 0.0)
+    for k in range(20):
+        t = 0.1 * k
+        role.on_tracks(TrackFrame(t, k + 1, 320, 240, (_track("ball", 1, (1.5, 0.3), pose, t),
+                                                       _track("performer", 2, (2.0, 0.8), pose, t),
+                                                       _track("yellow_goal", 5, (3.5, -0.2), pose, t))), t)
+        _, dec = role.tick(t)
+        if t < 0.95:
+            assert dec.target_xy is None and dec.reason.startswith("hold: unknown"), (t, dec)
+        elif t > 1.05:
+            assert dec.target_xy is not None and dec.reason.startswith("ShootYellow"), (t, dec)
+    for bad in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="oracle_after_s"):
+            DefenderRole(MOUNT, INTR, strategy="oracle", oracle="ShootYellow", oracle_after_s=bad)
+
+
 def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():
     """A goal seen only cut by the image's right side stands in until it is seen whole; a sliver
     at that edge (the goal's end, not its centre) does not move it; the first whole box replaces
@@ -629,7 +649,7 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     doc = run_experiment(1, 0, tmp_path, camera="geometric", workers=2, progress=False)
     data = json.loads((tmp_path / "results.json").read_text())
     assert data == doc
-    assert [r["name"] for r in data["rows"]] == [n for n, _ in ROWS]
+    assert [r["name"] for r in data["rows"]] == [n for n, _ in ROWS] and data["oracle_after_s"] == 0.0
     for r in data["rows"]:
         assert r["trials"] == 1 and set(r["strategies"]) == {"intention", "reactive", "oracle", "still"}
         for m in r["strategies"].values():
@@ -647,12 +667,15 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
         assert (tmp_path / f"{stem}.png").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("option,value", [("--rows", "ShootBlue,Goalie"), ("--strategies", "oracle,psychic"),
-                                          ("--rows", ",")])
-def test_bench_defend_refuses_an_unknown_row_or_strategy(option, value, tmp_path):
+@pytest.mark.parametrize("option,value,says", [("--rows", "ShootBlue,Goalie", "expected a comma-separated list"),
+                                               ("--strategies", "oracle,psychic", "expected a comma-separated list"),
+                                               ("--rows", ",", "expected a comma-separated list"),
+                                               ("--oracle-after", "-1", "a number of seconds >= 0"),
+                                               ("--oracle-after", "nan", "a number of seconds >= 0")])
+def test_bench_defend_refuses_an_unknown_row_or_strategy_or_a_bad_oracle_delay(option, value, says, tmp_path):
     res = subprocess.run([sys.executable, "-m", "intentbot.cli", "bench", "defend", option, value, "--trials", "1",
                           "--out", str(tmp_path / "out")], cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert res.returncode != 0 and option in res.stderr and "expected a comma-separated list" in res.stderr
+    assert res.returncode != 0 and option in res.stderr and says in res.stderr
     assert not (tmp_path / "out").exists()  # refused before any trial ran
 
 

@@ -11,7 +11,9 @@ seeds, so the same starts):
 
 - ``intention``: the defender role fed by the live inferred intention;
 - ``reactive``: acts only on the ball's observed motion (extrapolates its velocity, intercepts);
-- ``oracle``: told the true intention at t = 0 (an upper bound);
+- ``oracle``: told the true intention at t = 0 (an upper bound), or ``--oracle-after`` s after
+  the start (how late the truth may come and still be acted on in time: the lead the defender's
+  motion needs on a row);
 - ``still``: stays where it starts.
 
 A block = the ball touches the defender before it reaches its target (goal or teammate).
@@ -50,9 +52,9 @@ def _job(job):
     from intentbot.experiments.defend import run_defend_trial
     from intentbot.experiments.scenario import load_scenario
 
-    path, row, strategy, seed, camera = job
+    path, row, strategy, seed, camera, oracle_after_s = job
     logging.getLogger().setLevel(logging.ERROR)  # the driver's per-trial chatter would drown the bar
-    return run_defend_trial(load_scenario(path), row, strategy, seed, camera=camera)
+    return run_defend_trial(load_scenario(path), row, strategy, seed, camera=camera, oracle_after_s=oracle_after_s)
 
 
 def summarise_row(name: str, truth: str, outcomes: list) -> dict:
@@ -82,7 +84,9 @@ def summarise_row(name: str, truth: str, outcomes: list) -> dict:
 
 def table_markdown(doc: dict, meta: dict) -> str:
     """The defend table: per row and strategy block rate [95 %], median start, collisions."""
-    lines = [f"# Defender: blocks before the ball reaches its target (camera {meta['camera']}, seed {meta['seed']})", "",
+    told = meta.get("oracle_after_s", 0.0)
+    lines = [f"# Defender: blocks before the ball reaches its target (camera {meta['camera']}, seed {meta['seed']}"
+             + (f"; the oracle told the truth {told:g} s after the start" if told else "") + ")", "",
              "| row | trials | " + " | ".join(STRATEGY_ORDER) + " | intention >= 2x reactive | intention >= 80 % of oracle |",
              "|---|---|" + "---|" * len(STRATEGY_ORDER) + "---|---|"]
     for r in doc["rows"]:
@@ -155,8 +159,10 @@ def plot_row(row: str, outcomes: list, path: Path) -> Path:
 
 
 def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric", workers: int = 2,
-                   rows: tuple | None = None, strategies: tuple = STRATEGY_ORDER, progress: bool = True) -> dict:
-    """Run ``trials`` trials of every row and strategy; write and return results.json's document."""
+                   rows: tuple | None = None, strategies: tuple = STRATEGY_ORDER, progress: bool = True,
+                   oracle_after_s: float = 0.0) -> dict:
+    """Run ``trials`` trials of every row and strategy; write and return results.json's document
+    (``oracle_after_s``: when the oracle is told the truth, s after the performer's start)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -169,7 +175,9 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
     if unknown or not strategies:
         raise ValueError(f"unknown strategies {unknown} (expected some of {', '.join(STRATEGY_ORDER)})")
     scenarios = {name: load_scenario(DEFEND_DIR / f"{stem}.toml") for name, stem in rows}  # validate first
-    jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera)
+    if not (oracle_after_s >= 0.0 and oracle_after_s < float("inf")):
+        raise ValueError(f"oracle_after_s must be a finite number >= 0, got {oracle_after_s!r}")
+    jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera, oracle_after_s)
             for i in range(trials) for name, stem in rows for strat in strategies]
     results: dict[str, list] = {name: [] for name, _ in rows}
     bar = tqdm(total=len(jobs), unit="trial", desc="defend", disable=not progress, file=sys.stderr)
@@ -187,7 +195,7 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
     finally:
         bar.close()
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"rows": []}
+    doc = {"oracle_after_s": oracle_after_s, "rows": []}
     for name, stem in rows:
         outs = sorted(results[name], key=lambda o: (o.seed, o.strategy))
         doc["rows"].append(summarise_row(name, scenarios[name].truth, outs))
@@ -197,7 +205,7 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
         except Exception:  # a figure must never lose the numbers
             log.exception("could not draw %s", name)
     (out / "results.json").write_text(json.dumps(doc, indent=2))
-    meta = {"camera": camera, "seed": seed}
+    meta = {"camera": camera, "seed": seed, "oracle_after_s": oracle_after_s}
     (out / "defend.md").write_text(table_markdown(doc, meta))
     return doc
 
@@ -219,11 +227,14 @@ def cmd_defend(args) -> int:
         raise SystemExit("intentbot bench defend: --trials must be >= 1")
     if args.workers < 1:
         raise SystemExit("intentbot bench defend: --workers must be >= 1")
+    if not (0.0 <= args.oracle_after < 1e6):
+        raise SystemExit("intentbot bench defend: --oracle-after must be a number of seconds >= 0")
     names = _names("--rows", args.rows, tuple(n for n, _ in ROWS)) if args.rows else None
     rows = tuple(r for r in ROWS if r[0] in names) if names else None
     strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER
     doc = run_experiment(args.trials, args.seed, Path(args.out), camera=args.camera, workers=args.workers,
-                         rows=rows, strategies=strategies, progress=not args.no_progress)
+                         rows=rows, strategies=strategies, progress=not args.no_progress,
+                         oracle_after_s=args.oracle_after)
     print((Path(args.out) / "defend.md").read_text())
     return 0 if doc["rows"] else 1
 
@@ -242,6 +253,8 @@ def register(subparsers) -> None:
                    help="only these rows, comma-separated: " + ", ".join(n for n, _ in ROWS) + " (default all)")
     p.add_argument("--strategies", default=None, metavar="STRATEGY,...",
                    help="only these strategies, comma-separated: " + ", ".join(STRATEGY_ORDER) + " (default all)")
+    p.add_argument("--oracle-after", type=float, default=0.0, metavar="S",
+                   help="tell the oracle the truth S s after the performer's start instead of at 0 (default 0)")
     p.add_argument("--out", default="out/defend", help="output folder (default out/defend)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_defend)

@@ -192,9 +192,10 @@ def trial_config(camera: str, channel: str, base_cfg=None):
 
 
 def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: str = "geometric",
-                     config=None) -> TrialOutcome:
+                     config=None, oracle_after_s: float = 0.0) -> TrialOutcome:
     """One trial of ``scenario`` (layout drawn with ``random.Random(seed)``) defended by
-    ``strategy`` through the whole daemon stack (see the module docstring)."""
+    ``strategy`` through the whole daemon stack (see the module docstring); the ``oracle`` is
+    told the truth ``oracle_after_s`` s after the performer's start."""
     from intentbot.daemon import Daemon, DaemonOptions
     from intentbot.roles.defender import STRATEGIES
 
@@ -207,6 +208,7 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
     opts = DaemonOptions(sim=True, listen=[f"tcp/127.0.0.1:{_free_port()}"], activate=True, performer=None,
                          role="defender", role_strategy=strategy,
                          role_oracle=scenario.truth if strategy == "oracle" else None, role_engaged=False,
+                         role_oracle_after_s=oracle_after_s,
                          layout=layout, world_hooks=(probe,))
     daemon = Daemon(cfg, opts)
     ready = False
