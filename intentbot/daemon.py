@@ -147,12 +147,11 @@ class DaemonOptions:
     realtime_factor: float = 1.0
     #: the robot's role (None: the config's ``robot.role``); ``defender`` runs
     #: :class:`intentbot.roles.defender.DefenderRole` (strategy ``role_strategy``, the true
-    #: intention ``role_oracle`` for the ``oracle`` strategy, known ``role_oracle_after_s`` s after
-    #: it engages; ``role_engaged`` False: it only watches until ``daemon.role.engage()``)
+    #: intention ``role_oracle`` for the ``oracle`` strategy, ``role_engaged`` False: it only
+    #: watches until ``daemon.role.engage()``)
     role: str | None = None
     role_strategy: str | None = None
     role_oracle: str | None = None
-    role_oracle_after_s: float = 0.0
     role_engaged: bool = True
     #: sim only: where everything starts (None: the default layout) and extra callables
     #: ``f(world)`` the runner calls after every physics step (experiments); ``performer=None``
@@ -477,7 +476,7 @@ class Daemon:
                                    "max_turn": min(d.max_turn, self.limits.max_angular)})
         self.role = DefenderRole(self.cfg.mount(), self.cfg.intrinsics(), params,
                                  strategy=self.opt.role_strategy or d.strategy, oracle=self.opt.role_oracle,
-                                 engaged=self.opt.role_engaged, oracle_after_s=self.opt.role_oracle_after_s)
+                                 engaged=self.opt.role_engaged)
         self.odometry = Odometry(self.geometry)
         self._pubs["behaviour/decision"] = zenoh_net.Publisher(self.session, self.robot_id, "behaviour/decision")
 

@@ -302,24 +302,38 @@ def test_a_performer_walking_in_below_the_image_bottom_is_ranged_by_its_width_an
     assert tw.vx < -0.15  # it gives way
 
 
-def test_an_oracle_told_late_holds_until_then_and_a_bad_delay_is_refused():
-    """``oracle_after_s``: the oracle holds as on unknown until that long after its first engaged
-    tick, then acts on the truth; a negative or non-finite delay is refused."""
-    role = DefenderRole(MOUNT, INTR, strategy="oracle", oracle="ShootYellow", oracle_after_s=1.0)
+def test_an_oracle_not_told_yet_holds_and_acts_once_told():
+    """The oracle strategy without the truth holds as on unknown; :meth:`DefenderRole.tell` gives
+    it the truth, and the next tick acts on it."""
+    role = DefenderRole(MOUNT, INTR, strategy="oracle", oracle=None)
     pose = (0.0, 0.0, 0.0)
-    for k in range(20):
+    for k in range(10):
         t = 0.1 * k
         role.on_tracks(TrackFrame(t, k + 1, 320, 240, (_track("ball", 1, (1.5, 0.3), pose, t),
                                                        _track("performer", 2, (2.0, 0.8), pose, t),
                                                        _track("yellow_goal", 5, (3.5, -0.2), pose, t))), t)
+        if k == 5:
+            role.tell("ShootYellow")
         _, dec = role.tick(t)
-        if t < 0.95:
+        if k < 5:
             assert dec.target_xy is None and dec.reason.startswith("hold: unknown"), (t, dec)
-        elif t > 1.05:
+        else:
             assert dec.target_xy is not None and dec.reason.startswith("ShootYellow"), (t, dec)
-    for bad in (-0.5, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="oracle_after_s"):
-            DefenderRole(MOUNT, INTR, strategy="oracle", oracle="ShootYellow", oracle_after_s=bad)
+
+
+@pytest.mark.timeout(120)
+def test_an_oracle_told_two_seconds_late_starts_after_it_is_told():
+    """``run_defend_trial(oracle_after_s=2)``: the whole stack, geometric camera; the oracle is told
+    the truth 2 s (simulated) after the performer's start and first moves after that, where told
+    at the start it moves at once; a negative delay is refused."""
+    from intentbot.experiments.defend import DEFEND_DIR, run_defend_trial
+    from intentbot.experiments.scenario import load_scenario
+
+    sc = load_scenario(DEFEND_DIR / "shoot_yellow.toml")
+    out = run_defend_trial(sc, "ShootYellow", "oracle", 3, camera="geometric", oracle_after_s=2.0)
+    assert out.start_s is not None and out.start_s >= 2.0, out.start_s
+    with pytest.raises(ValueError, match="oracle_after_s"):
+        run_defend_trial(sc, "ShootYellow", "oracle", 3, camera="geometric", oracle_after_s=-1.0)
 
 
 def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():

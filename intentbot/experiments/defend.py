@@ -83,9 +83,12 @@ class TrialProbe:
     """Runner-thread hook (``f(world)``, every physics step): runs the performer once started
     and watches the ground truth for touches, arrival, collisions and the defender's start."""
 
-    def __init__(self, truth: str, layout, duration_s: float, defender: str = "observer", speed_scale: float = 1.0):
+    def __init__(self, truth: str, layout, duration_s: float, defender: str = "observer", speed_scale: float = 1.0,
+                 at: tuple | None = None):
         from intentbot.experiments.smooth import SmoothController, TASK_TARGETS
 
+        #: (t, f): f() is called once, ``t`` s (simulated) after the performer's start
+        self.at = at
         self.truth, self.layout, self.duration_s, self.defender = truth, layout, duration_s, defender
         self.target = TASK_TARGETS[truth]
         self.controller = SmoothController(truth, speed_scale=speed_scale)
@@ -109,6 +112,9 @@ class TrialProbe:
         if self.t0 is None:
             self.t0 = t
         rel = t - self.t0
+        if self.at is not None and rel + 1e-9 >= self.at[0]:
+            f, self.at = self.at[1], None
+            f()
         if t + 1e-9 >= self._next_cmd:
             self._next_cmd = t + 1.0 / PERFORMER_HZ
             state = world.snapshot()
@@ -195,22 +201,28 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
                      config=None, oracle_after_s: float = 0.0) -> TrialOutcome:
     """One trial of ``scenario`` (layout drawn with ``random.Random(seed)``) defended by
     ``strategy`` through the whole daemon stack (see the module docstring); the ``oracle`` is
-    told the truth ``oracle_after_s`` s after the performer's start."""
+    told the truth ``oracle_after_s`` s (simulated) after the performer's start (the trial's clock:
+    the rendered trials run slower than the wall clock)."""
     from intentbot.daemon import Daemon, DaemonOptions
     from intentbot.roles.defender import STRATEGIES
 
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
+    if not (0.0 <= oracle_after_s < math.inf):
+        raise ValueError(f"oracle_after_s must be a finite number >= 0, got {oracle_after_s!r}")
     layout = scenario.sample_layout(random.Random(seed))
-    probe = TrialProbe(scenario.truth, layout, scenario.duration_s, speed_scale=scenario.speed_scale)
+    holder: dict = {}
+    told_late = strategy == "oracle" and oracle_after_s > 0.0
+    tell = (oracle_after_s, lambda: holder["daemon"].role.tell(scenario.truth)) if told_late else None
+    probe = TrialProbe(scenario.truth, layout, scenario.duration_s, speed_scale=scenario.speed_scale, at=tell)
     channel = f"defend-{row}-{strategy}-{seed}-{random.Random().getrandbits(32):08x}"
     cfg = trial_config(camera, channel, config)
     opts = DaemonOptions(sim=True, listen=[f"tcp/127.0.0.1:{_free_port()}"], activate=True, performer=None,
                          role="defender", role_strategy=strategy,
-                         role_oracle=scenario.truth if strategy == "oracle" else None, role_engaged=False,
-                         role_oracle_after_s=oracle_after_s,
+                         role_oracle=scenario.truth if strategy == "oracle" and not told_late else None,
+                         role_engaged=False,
                          layout=layout, world_hooks=(probe,))
-    daemon = Daemon(cfg, opts)
+    daemon = holder["daemon"] = Daemon(cfg, opts)
     ready = False
     try:
         daemon.start()

@@ -14,8 +14,8 @@ ball's and the performer's velocities are the low-passed differences of their po
 
 The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
 
-* ``intention`` (the inferred intention) and ``oracle`` (the true one, given at the start, or
-  ``oracle_after_s`` after it, :class:`DefenderRole`): on
+* ``intention`` (the inferred intention) and ``oracle`` (the true one, given at the start or
+  told later, :meth:`DefenderRole.tell`; until then it holds as on unknown): on
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
   ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
   goal): from the point of that segment nearest to the robot, the first it reaches
@@ -631,18 +631,13 @@ class DefenderRole:
     (:meth:`on_intention`) and the odometry pose (:meth:`set_pose`); each control tick
     :meth:`tick` gives the robot-frame twist and the :class:`Decision`. Thread-safe (zenoh
     callbacks feed it, the control loop ticks it). ``engaged``: until :meth:`engage`, it only
-    watches (an experiment's start); ``oracle``: the true intention for the ``oracle`` strategy,
-    known from ``oracle_after_s`` s after the first engaged tick (before that the oracle holds as
-    on unknown: how late the truth may come and still be acted on in time)."""
+    watches (an experiment's start); ``oracle``: the true intention for the ``oracle`` strategy
+    (None: not known yet, it holds as on unknown until :meth:`tell`)."""
 
     def __init__(self, mount, intr, params: DefenderParams | None = None, strategy: str = "intention",
-                 oracle: str | None = None, engaged: bool = True, oracle_after_s: float = 0.0):
+                 oracle: str | None = None, engaged: bool = True):
         if strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
-        if not (math.isfinite(oracle_after_s) and oracle_after_s >= 0.0):
-            raise ValueError(f"oracle_after_s must be a finite number >= 0, got {oracle_after_s!r}")
-        self.oracle_after_s = float(oracle_after_s)
-        self._engaged_at: float | None = None
         self.params = params or DefenderParams()
         self.strategy, self.oracle = strategy, oracle
         self.memory = ObjectMemory(mount, intr)
@@ -667,6 +662,12 @@ class DefenderRole:
     def engage(self) -> None:
         with self._lock:
             self.engaged = True
+
+    def tell(self, intention: str | None) -> None:
+        """Tell the ``oracle`` strategy the true intention (an experiment's clock decides when:
+        how late the truth may come and still be acted on in time)."""
+        with self._lock:
+            self.oracle = intention
 
     def set_pose(self, pose: tuple[float, float, float]) -> None:
         """The robot's odometry pose (x m, y m, heading rad)."""
@@ -719,12 +720,7 @@ class DefenderRole:
             if not self.engaged:
                 self.last = Decision(None, _facing(sc), "waiting for the start, watching")
             else:
-                if self._engaged_at is None:
-                    self._engaged_at = now
-                if self.strategy == "oracle":
-                    intention = self.oracle if now - self._engaged_at >= self.oracle_after_s else None
-                else:
-                    intention = self.intention
+                intention = self.oracle if self.strategy == "oracle" else self.intention
                 self.last = decide(self.strategy, intention, sc, p)
             return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive" and ball_at_rest(sc, p)), self.last
 
