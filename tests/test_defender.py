@@ -336,6 +336,33 @@ def test_an_oracle_told_two_seconds_late_starts_after_it_is_told():
         run_defend_trial(sc, "ShootYellow", "oracle", 3, camera="geometric", oracle_after_s=-1.0)
 
 
+def test_the_reveal_is_when_the_push_points_at_the_target_apart_from_the_others():
+    """``reveal_times``: a performer that walks round the ball from the side of a shot at blue to
+    behind it for a pass 45 deg away: no reveal while its push points between the two, the reveal
+    once it points at the receiver and 15 deg nearer to it; the ball's first move is timed."""
+    from intentbot.experiments.defend import reveal_times
+
+    ball = (0.0, 0.0)
+    targets = {"ShootBlue": (-2.0, 0.0), "PassToTeammate1": (-1.5, 1.5), "ShootYellow": (2.0, 0.0),
+               "PassToTeammate2": (1.5, -1.5)}
+    t, perf, balls = [], [], []
+    for k, deg in enumerate(range(0, -50, -5)):  # push direction 180 deg (at blue) -> 130 deg
+        a = math.radians(180.0 + deg)
+        t.append(0.1 * k)
+        perf.append([-0.35 * math.cos(a), -0.35 * math.sin(a)])
+        balls.append(list(ball))
+    t.append(1.0)
+    perf.append(perf[-1])
+    balls.append([-0.05, 0.05])  # pushed
+    reveal, moved = reveal_times({"t": t, "performer": perf, "ball": balls}, "PassToTeammate1", targets)
+    # the lane is at 135 deg: within 20 deg from a push at 155 deg (t = 0.5 s), 15 deg nearer than to
+    # blue from 150 deg (t = 0.6 s, on the boundary) or 145 deg (t = 0.7 s)
+    assert reveal is not None and 0.55 <= reveal <= 0.75, reveal
+    assert moved == 1.0
+    assert reveal_times({"t": t, "performer": perf, "ball": balls}, "ShootYellow", targets)[0] is None
+    assert reveal_times({}, "ShootBlue", targets) == (None, None)
+
+
 def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():
     """A goal seen only cut by the image's right side stands in until it is seen whole; a sliver
     at that edge (the goal's end, not its centre) does not move it; the first whole box replaces
@@ -666,6 +693,8 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     assert [r["name"] for r in data["rows"]] == [n for n, _ in ROWS] and data["oracle_after_s"] == 0.0
     for r in data["rows"]:
         assert r["trials"] == 1 and set(r["strategies"]) == {"intention", "reactive", "oracle", "still"}
+        assert r["median_ball_moves_s"] is not None and r["median_ball_moves_s"] > 1.0  # it walks round the ball first
+        assert r["median_reveal_s"] is None or r["median_reveal_s"] < r["median_ball_moves_s"] + 1.0
         for m in r["strategies"].values():
             assert set(m) == {"blocks", "rate", "ci95", "median_start_s", "collisions", "collisions_by_body",
                               "collisions_defender_moving", "touches"}

@@ -27,7 +27,9 @@ performer does not know the defender is there).
 ``--rows`` and ``--strategies`` run a subset (the same seeds, so the same starts).
 
 Writes into ``--out``: ``results.json`` (rows x strategies: blocks, rate, Wilson 95 % interval,
-median start, collisions; ``touches``: every touch of every trial), ``defend.md`` (the table)
+median start, collisions; ``touches``: every touch of every trial; per row the medians of
+``reveal_s``, when the performer's own motion tells the row apart, and ``ball_moves_s``, see
+:mod:`intentbot.experiments.defend`), ``defend.md`` (the table)
 and ``<row>.png`` (the trajectories of the performer, the ball and each strategy's defender in the
 first trial).
 """
@@ -79,7 +81,12 @@ def summarise_row(name: str, truth: str, outcomes: list) -> dict:
                              "collisions_defender_moving": sum(any(t["defender_moving_toward"] for t in o.touches)
                                                                for o in rs),
                              "touches": [{"seed": o.seed, **t} for o in rs for t in o.touches]}
-    return {"name": name, "truth": truth, "trials": n, "strategies": strategies}
+    def median(key: str):
+        v = [getattr(o, key) for o in outcomes if getattr(o, key) is not None]
+        return round(statistics.median(v), 3) if v else None
+
+    return {"name": name, "truth": truth, "trials": n, "median_reveal_s": median("reveal_s"),
+            "median_ball_moves_s": median("ball_moves_s"), "strategies": strategies}
 
 
 def table_markdown(doc: dict, meta: dict) -> str:
@@ -87,8 +94,9 @@ def table_markdown(doc: dict, meta: dict) -> str:
     told = meta.get("oracle_after_s", 0.0)
     lines = [f"# Defender: blocks before the ball reaches its target (camera {meta['camera']}, seed {meta['seed']}"
              + (f"; the oracle told the truth {told:g} s after the start" if told else "") + ")", "",
-             "| row | trials | " + " | ".join(STRATEGY_ORDER) + " | intention >= 2x reactive | intention >= 80 % of oracle |",
-             "|---|---|" + "---|" * len(STRATEGY_ORDER) + "---|---|"]
+             "| row | trials | reveal / ball moves | " + " | ".join(STRATEGY_ORDER)
+             + " | intention >= 2x reactive | intention >= 80 % of oracle |",
+             "|---|---|---|" + "---|" * len(STRATEGY_ORDER) + "---|---|"]
     for r in doc["rows"]:
         cells = []
         for s in STRATEGY_ORDER:
@@ -105,8 +113,15 @@ def table_markdown(doc: dict, meta: dict) -> str:
             two = "yes" if st["intention"]["rate"] >= 2 * st["reactive"]["rate"] and st["intention"]["rate"] > 0 else "no"
         if "intention" in st and "oracle" in st:
             ok80 = "yes" if st["intention"]["rate"] >= 0.8 * st["oracle"]["rate"] else "no"
-        lines.append(f"| {r['name']} | {r['trials']} | " + " | ".join(cells) + f" | {two} | {ok80} |")
-    lines += ["", "Cells: block rate [Wilson 95 %], median time from the performer's start until the defender "
+        def sec(v):
+            return "-" if v is None else f"{v:.2f} s"
+
+        lines.append(f"| {r['name']} | {r['trials']} | {sec(r.get('median_reveal_s'))} / {sec(r.get('median_ball_moves_s'))} | "
+                     + " | ".join(cells) + f" | {two} | {ok80} |")
+    lines += ["", "Reveal: median time at which the performer's push first points the ball at the row's target, "
+              "apart from every other target (ground truth; `intentbot.experiments.defend.reveal_times`); ball moves: "
+              "median time the ball first moves.",
+              "", "Cells: block rate [Wilson 95 %], median time from the performer's start until the defender "
               "moves, trials with a collision (defender touching the performer or a teammate; in brackets those in which "
               "the defender was moving toward the body it touched). A block: the ball "
               "touches the defender before it reaches the goal or the teammate. The whole stack runs in every trial "

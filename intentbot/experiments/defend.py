@@ -28,6 +28,14 @@ over the last :data:`VELOCITY_WINDOW_S`), the body's speed toward the defender
 (``body_toward_m_s``; teammates stand still) and ``defender_moving_toward`` (the defender's
 speed toward the body above :data:`MOVING_M_S`: False means the body came to a defender that was
 standing or moving away, e.g. the performer, which does not know the defender is there).
+
+When the performer's own motion tells the row apart (:func:`reveal_times`, from the ground truth,
+the same for every strategy up to the first contact): ``reveal_s``, the first moment the
+performer is within :data:`REVEAL_NEAR_M` of the ball with its push direction (performer -> ball)
+within :data:`REVEAL_WITHIN_DEG` of the direction from the ball to the row's target and at least
+:data:`REVEAL_MARGIN_DEG` nearer to it than to any other goal or teammate; ``ball_moves_s``, when
+the ball has first moved :data:`BALL_MOVED_M` from where it lay. An intention named before the
+reveal is read from the approach; the lead a defender gets is what is left before the ball moves.
 """
 from __future__ import annotations
 
@@ -58,6 +66,13 @@ TRAJ_HZ = 10.0
 READY_TIMEOUT_S = 15.0
 #: Window (s, simulated) over which the probe measures the defender's and performer's velocities.
 VELOCITY_WINDOW_S = 0.1
+#: :func:`reveal_times`: the performer this near the ball (centres, m), its push direction this
+#: near the target's (deg) and this much nearer to it than to any other target (deg); the ball
+#: has moved once this far from where it lay (m).
+REVEAL_NEAR_M = 0.6
+REVEAL_WITHIN_DEG = 20.0
+REVEAL_MARGIN_DEG = 15.0
+BALL_MOVED_M = 0.03
 
 
 @dataclass
@@ -77,6 +92,42 @@ class TrialOutcome:
     traj: dict = field(default_factory=dict)
     counters: dict = field(default_factory=dict)
     touches: list = field(default_factory=list)
+    reveal_s: float | None = None
+    ball_moves_s: float | None = None
+
+
+def reveal_times(traj: dict, truth: str, targets: dict) -> tuple[float | None, float | None]:
+    """(``reveal_s``, ``ball_moves_s``) of a trial's trajectory (``traj``: t s, performer and ball
+    [x, y] m, field frame; see the module docstring); ``targets``: intention -> its target point
+    (m, field frame), the row's ``truth`` among them. None: never in the trajectory."""
+    from inference.estimation import wrap
+
+    reveal = moved = None
+    if not traj.get("t"):
+        return None, None
+    b0 = traj["ball"][0]
+    for t, p, b in zip(traj["t"], traj["performer"], traj["ball"]):
+        if moved is None and math.dist(b, b0) > BALL_MOVED_M:
+            moved = t
+        if reveal is None and math.dist(p, b) < REVEAL_NEAR_M:
+            push = math.atan2(b[1] - p[1], b[0] - p[0])
+            off = {k: abs(math.degrees(wrap(math.atan2(d[1] - b[1], d[0] - b[0]) - push))) for k, d in targets.items()}
+            others = [v for k, v in off.items() if k != truth]
+            if off[truth] <= REVEAL_WITHIN_DEG and all(v - off[truth] >= REVEAL_MARGIN_DEG for v in others):
+                reveal = t
+        if reveal is not None and moved is not None:
+            break
+    return reveal, moved
+
+
+def row_targets(layout, field: FieldSpec | None = None) -> dict:
+    """Intention -> its target point (m, field frame) in ``layout``: each goal's mouth centre,
+    each teammate."""
+    from robot.field import BLUE_GOAL, YELLOW_GOAL
+
+    f = field or FieldSpec()
+    return {"ShootBlue": f.goal_of(BLUE_GOAL), "ShootYellow": f.goal_of(YELLOW_GOAL),
+            "PassToTeammate1": tuple(layout.teammate1), "PassToTeammate2": tuple(layout.teammate2)}
 
 
 class TrialProbe:
@@ -245,6 +296,7 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
         counters = dict(daemon.counters)
     finally:
         daemon.stop("trial over")
+    reveal, moved = reveal_times(probe.traj, scenario.truth, row_targets(layout))
     return TrialOutcome(row, strategy, seed, probe.blocked and not probe.reached, probe.reached, probe.start_s,
                         probe.collisions, round(world_t - (probe.t0 or world_t), 3), ready, probe.traj, counters,
-                        probe.touches)
+                        probe.touches, reveal, moved)
