@@ -121,13 +121,15 @@ def reveal_times(traj: dict, truth: str, targets: dict) -> tuple[float | None, f
 
 
 def row_targets(layout, field: FieldSpec | None = None) -> dict:
-    """Intention -> its target point (m, field frame) in ``layout``: each goal's mouth centre,
-    each teammate."""
+    """Each row's intention (a shot or a pass) -> where it sends the ball (m, field frame) in
+    ``layout``: the goal's mouth centre, or the teammate (the targets of
+    :data:`intentbot.experiments.smooth.TASK_TARGETS`)."""
+    from intentbot.experiments.smooth import TASK_TARGETS
     from robot.field import BLUE_GOAL, YELLOW_GOAL
 
     f = field or FieldSpec()
-    return {"ShootBlue": f.goal_of(BLUE_GOAL), "ShootYellow": f.goal_of(YELLOW_GOAL),
-            "PassToTeammate1": tuple(layout.teammate1), "PassToTeammate2": tuple(layout.teammate2)}
+    return {truth: f.goal_of(TASK_TARGETS[truth]) if TASK_TARGETS[truth] in (BLUE_GOAL, YELLOW_GOAL)
+            else tuple(getattr(layout, TASK_TARGETS[truth])) for truth, _ in ROWS}
 
 
 class TrialProbe:
