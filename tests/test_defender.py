@@ -361,6 +361,7 @@ def test_the_reveal_is_when_the_push_points_at_the_target_apart_from_the_others(
     assert moved == 1.0
     assert reveal_times({"t": t, "performer": perf, "ball": balls}, "ShootYellow", targets)[0] is None
     assert reveal_times({}, "ShootBlue", targets) == (None, None)
+    assert reveal_times({"t": t, "performer": perf, "ball": balls}, "GoToBall", targets) == (None, 1.0)
 
 
 def test_a_goal_cut_by_an_image_side_is_not_moved_by_a_sliver_and_a_whole_sighting_replaces_it():

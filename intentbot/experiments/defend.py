@@ -99,7 +99,8 @@ class TrialOutcome:
 def reveal_times(traj: dict, truth: str, targets: dict) -> tuple[float | None, float | None]:
     """(``reveal_s``, ``ball_moves_s``) of a trial's trajectory (``traj``: t s, performer and ball
     [x, y] m, field frame; see the module docstring); ``targets``: intention -> its target point
-    (m, field frame), the row's ``truth`` among them. None: never in the trajectory."""
+    (m, field frame). None: never in the trajectory (``reveal_s`` always when ``truth`` is not
+    among the targets)."""
     from inference.estimation import wrap
 
     reveal = moved = None
@@ -109,7 +110,7 @@ def reveal_times(traj: dict, truth: str, targets: dict) -> tuple[float | None, f
     for t, p, b in zip(traj["t"], traj["performer"], traj["ball"]):
         if moved is None and math.dist(b, b0) > BALL_MOVED_M:
             moved = t
-        if reveal is None and math.dist(p, b) < REVEAL_NEAR_M:
+        if reveal is None and truth in targets and math.dist(p, b) < REVEAL_NEAR_M:
             push = math.atan2(b[1] - p[1], b[0] - p[0])
             off = {k: abs(math.degrees(wrap(math.atan2(d[1] - b[1], d[0] - b[0]) - push))) for k, d in targets.items()}
             others = [v for k, v in off.items() if k != truth]
