@@ -182,7 +182,7 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
 
     from tqdm import tqdm
 
-    from intentbot.experiments.defend import DEFEND_DIR, ROWS
+    from intentbot.experiments.defend import DEFEND_DIR, ROWS, check_oracle_after
     from intentbot.experiments.scenario import load_scenario
 
     rows = rows or ROWS
@@ -190,8 +190,7 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
     if unknown or not strategies:
         raise ValueError(f"unknown strategies {unknown} (expected some of {', '.join(STRATEGY_ORDER)})")
     scenarios = {name: load_scenario(DEFEND_DIR / f"{stem}.toml") for name, stem in rows}  # validate first
-    if not (oracle_after_s >= 0.0 and oracle_after_s < float("inf")):
-        raise ValueError(f"oracle_after_s must be a finite number >= 0, got {oracle_after_s!r}")
+    check_oracle_after(oracle_after_s)  # before any worker starts
     jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera, oracle_after_s)
             for i in range(trials) for name, stem in rows for strat in strategies]
     results: dict[str, list] = {name: [] for name, _ in rows}
@@ -236,14 +235,17 @@ def _names(option: str, text: str, allowed: tuple) -> tuple:
 
 
 def cmd_defend(args) -> int:
-    from intentbot.experiments.defend import ROWS
+    from intentbot.experiments.defend import ROWS, check_oracle_after
 
     if args.trials < 1:
         raise SystemExit("intentbot bench defend: --trials must be >= 1")
     if args.workers < 1:
         raise SystemExit("intentbot bench defend: --workers must be >= 1")
-    if not (0.0 <= args.oracle_after < 1e6):
-        raise SystemExit("intentbot bench defend: --oracle-after must be a number of seconds >= 0")
+    try:
+        check_oracle_after(args.oracle_after)
+    except ValueError:
+        raise SystemExit(f"intentbot bench defend: --oracle-after must be a number of seconds >= 0, "
+                         f"got {args.oracle_after!r}") from None
     names = _names("--rows", args.rows, tuple(n for n, _ in ROWS)) if args.rows else None
     rows = tuple(r for r in ROWS if r[0] in names) if names else None
     strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER

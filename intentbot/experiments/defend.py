@@ -251,6 +251,13 @@ def trial_config(camera: str, channel: str, base_cfg=None):
     return cfg
 
 
+def check_oracle_after(oracle_after_s: float) -> float:
+    """``oracle_after_s`` (s) when it is a finite number >= 0; else ValueError naming it."""
+    if not (0.0 <= oracle_after_s < math.inf):
+        raise ValueError(f"oracle_after_s must be a number of seconds >= 0, got {oracle_after_s!r}")
+    return oracle_after_s
+
+
 def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: str = "geometric",
                      config=None, oracle_after_s: float = 0.0) -> TrialOutcome:
     """One trial of ``scenario`` (layout drawn with ``random.Random(seed)``) defended by
@@ -262,8 +269,7 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
 
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
-    if not (0.0 <= oracle_after_s < math.inf):
-        raise ValueError(f"oracle_after_s must be a finite number >= 0, got {oracle_after_s!r}")
+    check_oracle_after(oracle_after_s)
     layout = scenario.sample_layout(random.Random(seed))
     holder: dict = {}
     told_late = strategy == "oracle" and oracle_after_s > 0.0

@@ -68,10 +68,11 @@ STRATEGIES = ("intention", "reactive", "oracle", "still")
 SHOT_GOALS = {"ShootBlue": BLUE_GOAL, "ShootYellow": YELLOW_GOAL}
 #: Intention -> the teammate it passes to.
 PASS_MATES = {"PassToTeammate1": TEAMMATE1, "PassToTeammate2": TEAMMATE2}
-#: The field's bodies (their sizes: a near body is ranged by its width).
+#: The field's bodies (their sizes: a near body is ranged by its width; the radii below).
 FIELD = FieldSpec()
 #: Radius (m) by which an object's centre lies behind its nearest floor contact, along the ray.
-OBJECT_RADII = {BALL: 0.11, PERFORMER: 0.2, TEAMMATE1: 0.2, TEAMMATE2: 0.2, BLUE_GOAL: 0.0, YELLOW_GOAL: 0.0}
+OBJECT_RADII = {BALL: FIELD.ball_radius, PERFORMER: FIELD.robot_radius, TEAMMATE1: FIELD.teammate_radius,
+                TEAMMATE2: FIELD.teammate_radius, BLUE_GOAL: 0.0, YELLOW_GOAL: 0.0}
 STATIC = (BLUE_GOAL, YELLOW_GOAL, TEAMMATE1, TEAMMATE2)
 #: The objects that move: ObjectMemory keeps a velocity for each.
 MOVERS = (BALL, PERFORMER)
