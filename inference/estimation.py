@@ -62,7 +62,9 @@ _GOAL_WIDTH_TRUST = 1.15
 
 
 def wrap(a: float) -> float:
-    """Angle wrapped into (-pi, pi] (rad)."""
+    """Angle wrapped into (-pi, pi] (rad); an angle already there is returned as it is."""
+    if -math.pi < a <= math.pi:
+        return a
     return math.atan2(math.sin(a), math.cos(a))
 
 
@@ -309,6 +311,22 @@ def point_direction(dx: float, dy: float) -> float:
 
 
 _TWO_PI = 2.0 * math.pi
+_GOALS = (YELLOW_GOAL, BLUE_GOAL)
+
+
+@dataclass(frozen=True)
+class _Mouth:
+    """A goal's mouth as the performer sees it (:meth:`PerformerViewEstimator._mouth`):
+    ``points`` 9 (distance m, direction rad) across it, observer frame; ``mid`` the middle's
+    direction, ``span`` the largest angle of a point from it (rad), ``near`` the nearest point's
+    distance (m), ``low`` / ``high`` the smallest and largest direction (rad)."""
+
+    points: tuple[tuple[float, float], ...]
+    mid: float
+    span: float
+    near: float
+    low: float
+    high: float
 #: How the performer's heading is taken (see :class:`PerformerViewEstimator`).
 HEADING_MODES = ("module", "travel")
 #: Default of PerformerViewEstimator.offset_tau_s (s).
@@ -531,15 +549,15 @@ class PerformerViewEstimator:
             return cached
         half = self.hfov / 2.0
         lim = half + 1e-6
-        geo = self._geo
+        geo, off, row_of = self._geo, self._off, self._row
         out: dict[str, ObjectView] = {}
-        known = [n for n in objects if n in self._off]
+        known = [n for n in objects if n in off]
         for name in known:
             if name not in geo:
-                dx, dy = self._off[name]
+                dx, dy = off[name]
                 row = None
-                if name not in (YELLOW_GOAL, BLUE_GOAL) or not self.goal_extent:
-                    row = self._row(math.hypot(dx, dy) - self.object_radius.get(name, 0.0))
+                if name not in _GOALS or not self.goal_extent:
+                    row = row_of(math.hypot(dx, dy) - self.object_radius.get(name, 0.0))
                 geo[name] = (math.atan2(dy, dx), row)
         if known:
             heading = geo[known[0]][0]
@@ -547,19 +565,21 @@ class PerformerViewEstimator:
                 # Turned toward the second as far as the first stays in view: between them when
                 # both fit, else the first at the edge (a goal's mouth may still reach in).
                 gap = wrap(geo[known[1]][0] - heading)
-                heading = wrap(heading + max(-(half - 1e-3), min(half - 1e-3, gap / 2.0)))
+                turn = gap / 2.0
+                edge = half - 1e-3
+                heading = wrap(heading + (edge if turn > edge else -edge if turn < -edge else turn))
             for name in known:
                 direction, row = geo[name]
                 if row is None:
-                    dx, dy = self._off[name]
+                    dx, dy = off[name]
                     dist, az = self._goal_in_view(name, dx, dy, self._points, self._p, heading, lim)
-                    row = self._row(dist)
+                    row = row_of(dist)
                 else:
                     az = wrap(direction - heading)
-                if abs(az) > lim:
+                if az > lim or az < -lim:
                     out[name] = ObjectView(side=1 if az > 0 else -1)
                     continue
-                out[name] = ObjectView(y=row[0], azimuth=max(-half, min(half, az)), visibility=row[1], side=0)
+                out[name] = ObjectView(row[0], half if az > half else -half if az < -half else az, row[1], 0)
         view = SelfView(out, self._stamp_view, self.intr.height, self.hfov)
         self._module_views[objects] = view
         return view
@@ -573,10 +593,10 @@ class PerformerViewEstimator:
         return float(y), Visibility.FULL
 
     def _mouth(self, name: str, dx: float, dy: float, points: dict, p: tuple[float, float]):
-        """A goal's mouth as 9 points (distance m, direction rad in the observer's frame) seen
-        from the performer, at offset (dx, dy): across the line between the two goals when the
-        observer knows both, else across the performer's line of sight. Cached for the frame.
-        None: no direction to lay it across."""
+        """A goal's mouth (:class:`_Mouth`: 9 points, distance m and direction rad in the
+        observer's frame) seen from the performer, at offset (dx, dy): across the line between
+        the two goals when the observer knows both, else across the performer's line of sight.
+        Cached for the frame. None: no direction to lay it across."""
         key = (name, dx, dy)
         hit = self._mouths.get(name)
         if hit is not None and hit[0] == key:
@@ -592,11 +612,20 @@ class PerformerViewEstimator:
         if n >= 1e-6:
             mx, my = -ay / n, ax / n  # along the mouth
             half_w = self.field.goal_width / 2.0
-            mouth = []
+            points9 = []
             for k in range(-4, 5):
                 s = half_w * k / 4.0
                 ox, oy = dx + s * mx, dy + s * my
-                mouth.append((math.hypot(ox, oy), math.atan2(oy, ox)))
+                points9.append((math.hypot(ox, oy), math.atan2(oy, ox)))
+            mid = points9[4][1]
+            span, near, low, high = 0.0, math.inf, math.inf, -math.inf
+            for d, a in points9:
+                off = abs(wrap(a - mid))
+                span = off if off > span else span
+                near = d if d < near else near
+                low = a if a < low else low
+                high = a if a > high else high
+            mouth = _Mouth(tuple(points9), mid, span, near, low, high)
         self._mouths[name] = (key, mouth)
         return mouth
 
@@ -610,8 +639,21 @@ class PerformerViewEstimator:
         mouth = self._mouth(name, dx, dy, points, p)
         if mouth is None:
             return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
+        # Two shortcuts that give what the loop below gives (it is the costly part of a frame):
+        # the whole mouth farther off the heading than ``limit`` (its middle's offset less the
+        # mouth's angular half-span), or the whole mouth within it with no direction wrapped.
+        c = mouth.mid - heading
+        if c > math.pi:
+            c -= _TWO_PI
+        elif c <= -math.pi:
+            c += _TWO_PI
+        if abs(c) > limit + mouth.span + 1e-6 and mouth.span < math.pi - limit - 1e-6:
+            return math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading)
+        lo, hi = mouth.low - heading, mouth.high - heading
+        if -limit <= lo and hi <= limit:
+            return mouth.near, (lo + hi) / 2.0
         near, lo, hi = math.inf, math.inf, -math.inf
-        for d, a in mouth:
+        for d, a in mouth.points:
             az = a - heading
             if az > math.pi:
                 az -= _TWO_PI

@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import logging
 import math
+from math import isfinite
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
@@ -131,6 +132,15 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
     outside the image (coasting tracks may drift a little past the border)."""
     if not isinstance(t, Track):
         return False
+    u, v, bottom, w, h, age = t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s
+    if (u.__class__ is float and v.__class__ is float and bottom.__class__ is float and w.__class__ is float
+            and h.__class__ is float and age.__class__ is float):
+        # The common case, all floats (the test below, without its type checks).
+        if not (isfinite(u) and isfinite(v) and isfinite(bottom) and isfinite(w) and isfinite(h) and isfinite(age)):
+            return False
+        if w <= 0 or h <= 0 or w > 4 * width or h > 4 * height:
+            return False
+        return -width <= u <= 2 * width and -height <= bottom <= 2 * height
     try:
         for x in (t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s):
             if x.__class__ is not float and not isinstance(x, (int, float)) or not math.isfinite(x):
@@ -315,6 +325,7 @@ class IntentionEngine:
         #: Late evidence (module heading, interp mode): see :meth:`_replay`.
         self.replay = bool(replay) and heading_mode == "module" and value_mode == "interp"
         self._pose = ZERO  # the observer in the frame it started in (its odometry), see _odom
+        self._pose_inverse = (ZERO, ZERO)  # (pose, its inverse): see _odom
         self._scratch = PerformerViewEstimator(mount, intr, field, heading_mode="module")
         self._value_state = value_state
         self.modules = modules
@@ -420,7 +431,8 @@ class IntentionEngine:
         self._last_stamp = stamp
         self.frames += 1
         moved = displacement(ego_motion, dt)
-        self._pose = compose(self._pose, moved)
+        if moved is not ZERO:
+            self._pose = compose(self._pose, moved)
         self.memory.advance(moved, dt)
         for r in self.robots.values():
             r.estimator.advance(moved)
@@ -666,28 +678,35 @@ class IntentionEngine:
             per_module = self.heading_mode == "module"
             if self.replay:
                 self._extend_trail(robot, frame.stamp, pp, points)
-            evidence = {n: self.objects[n] <= observed for n in self.names}
+            objects_of = self.objects
+            evidence = {n: objects_of[n] <= observed for n in self.names}
+            # Looked up once per frame, not once per module (the step's cost is per module).
+            view_for, object_order = robot.estimator.view_for, self.object_order
+            interpolators, tables, replay, debounce = self.interpolators, self.tables, self.replay, self.debounce_frames
+            state, pending, v_now, acc = robot.state, robot.pending, robot.v_now, robot.acc
             for name in self.names:
                 if not evidence[name]:
                     continue  # the observer does not see what this module looks at: no evidence
-                if self.replay:
+                if replay:
                     last = robot.last_evidence[name]
                     if last is None or frame.stamp - last > REPLAY_GAP_S:
                         self._replay(robot, name, last, frame.stamp, points)
                     robot.last_evidence[name] = frame.stamp
                 if per_module:
-                    view = robot.estimator.view_for(self.object_order[name])
+                    view = view_for(object_order[name])
                 if interp:
-                    s, v = self.interpolators[name].state_and_value(view)
+                    s, v = interpolators[name].state_and_value(view)
                 else:
                     s, v = self._value_state(self.specs[name], view), None
-                self._accept_state(robot, name, s)
-                if v is None and robot.state[name] is not None:
-                    v = self.tables[name][robot.state[name]]
+                # The debounced value state (:meth:`_accept_state`).
+                state[name], pending[name] = debounce_state(state[name], pending[name], s, debounce)
+                if v is None and state[name] is not None:
+                    v = tables[name][state[name]]
                 if v is not None:
-                    robot.v_now[name] = v
-                    robot.acc[name][0] += v
-                    robot.acc[name][1] += 1
+                    v_now[name] = v
+                    a = acc[name]
+                    a[0] += v
+                    a[1] += 1
         else:
             evidence = dict.fromkeys(self.names, False)
         ball = points.get(BALL)
@@ -713,7 +732,11 @@ class IntentionEngine:
 
     def _odom(self, p: tuple[float, float]) -> tuple[float, float]:
         """A point of the observer's current frame in the frame it started in (its odometry)."""
-        return move_point(p, inverse(self._pose))
+        pose, inv = self._pose_inverse
+        if pose is not self._pose:  # the inverse is computed once per pose
+            inv = inverse(self._pose)
+            self._pose_inverse = (self._pose, inv)
+        return move_point(p, inv)
 
     def _extend_trail(self, robot: _Robot, stamp: float, pp, points) -> None:
         trail = robot.trail

@@ -26,7 +26,10 @@ import bisect
 import math
 
 from inference.modules import ModuleSpec, StateVariable, _wrap, quantise, variable_value
-from inference.view import SelfView
+from inference.view import _NOT_SEEN, SelfView
+from robot.observation import Visibility
+
+_OUT = Visibility.OUT
 
 
 def bin_centres(var: StateVariable, image_height: int = 240) -> tuple[float, ...]:
@@ -86,6 +89,12 @@ class ValueInterpolator:
             place.append(p)
             p *= v.n_values
         self.place = tuple(reversed(place))
+        # What state_and_value reads of each variable, looked up once: (kind, first object,
+        # second object or None, edges, bin centres or () when not interpolated, place value,
+        # out value, the variable).
+        self._plan = tuple(
+            (v.kind, v.objects[0], v.objects[1] if v.kind == "theta" else None, v.edges, c, pl, v.out_value, v)
+            for v, c, pl in zip(self.vars, self.centres, self.place))
 
     def value(self, view: SelfView) -> float | None:
         """Interpolated V (see the module docstring) of the module's state in ``view``."""
@@ -96,31 +105,46 @@ class ValueInterpolator:
         variable: the state is :func:`inference.modules.value_state`'s (an ordered variable's
         continuous value quantised by its edges, out of sight at its out value; other kinds by
         :func:`inference.modules.variable_value`), V as :meth:`value`."""
-        state = 0
-        corners = [(1.0, 0)]  # (weight, table index) of the interpolation cell's corners so far
-        for var, c, pl in zip(self.vars, self.centres, self.place):
-            x = continuous_value(var, view) if c else None
+        state = base = 0  # base: the table index's part fixed on every corner
+        corners = [(1.0, 0)]  # (weight, table index less base) of the interpolation cell's corners
+        objects = view.objects
+        for kind, o0, o1, edges, c, pl, out, var in self._plan:
+            # The continuous value (continuous_value's rules, read straight from the view).
+            x = None
+            if c:
+                first = objects.get(o0, _NOT_SEEN)
+                if first.visibility != _OUT and first.y is not None:
+                    if kind == "y":
+                        x = float(first.y)
+                        if not math.isfinite(x):
+                            x = None
+                    elif kind == "theta":
+                        second = objects.get(o1, _NOT_SEEN)
+                        if (second.visibility != _OUT and second.y is not None
+                                and first.azimuth is not None and second.azimuth is not None):
+                            x = _wrap(float(second.azimuth) - float(first.azimuth))
+                            if not math.isfinite(x):
+                                x = None
             if x is None:
-                idx = var.out_value if c else variable_value(var, view)
-                off = var.out_value * pl
-                if off:
-                    corners = [(w, s + off) for w, s in corners]
+                idx = out if c else variable_value(var, view)
+                base += out * pl
             else:
-                idx = quantise(x, var.edges)
-                axis = axis_weights(x, c)
-                if len(axis) == 1:
-                    off = axis[0][0] * pl
-                    if off:
-                        corners = [(w, s + off) for w, s in corners]
+                idx = bisect.bisect_right(edges, x)  # quantise
+                if x <= c[0]:
+                    pass
+                elif x >= c[-1]:
+                    base += (len(c) - 1) * pl
                 else:
-                    (k0, w0), (k1, w1) = axis
-                    o0, o1 = k0 * pl, k1 * pl
-                    corners = [(w * w0, s + o0) for w, s in corners] + [(w * w1, s + o1) for w, s in corners]
+                    k = bisect.bisect_right(c, x) - 1
+                    t = (x - c[k]) / (c[k + 1] - c[k])
+                    w0, w1 = 1.0 - t, t
+                    a0, a1 = k * pl, (k + 1) * pl
+                    corners = [(w * w0, s + a0) for w, s in corners] + [(w * w1, s + a1) for w, s in corners]
             state += idx * pl  # the same mixed-radix place values as the table's corners
         num = den = 0.0
         table = self.table
         for w, s in corners:
-            v = table[s]
+            v = table[s + base]
             if v is None or w <= 0.0:
                 continue
             num += w * v

@@ -474,3 +474,46 @@ def test_in_a_dropped_frame_the_coasting_boxes_still_say_who_hides_whom():
     assert hidden_side(perf, [perf, stale]) == 0
     measured = dataclasses.replace(perf, status=TrackStatus.CONFIRMED, since_seen_s=0.0)
     assert hidden_side(measured, [measured, mate]) == 0  # a coasting box next to a measured one: not evidence
+
+
+def test_the_goal_mouth_shortcuts_give_what_scanning_every_point_gives():
+    """_goal_in_view skips its scan of the mouth's points when the whole mouth lies off the
+    heading or within the view; the answer must be the scan's, at any geometry."""
+    from inference.estimation import _TWO_PI, point_direction, wrap
+    from robot.field import BLUE_GOAL, YELLOW_GOAL
+
+    rng = np.random.default_rng(3)
+    est = PerformerViewEstimator(MOUNT, INTR, F)
+    cases = {"out": 0, "in": 0, "partly": 0}
+    for _ in range(4000):
+        p = tuple(rng.uniform(-3.0, 3.0, 2))
+        goals = {YELLOW_GOAL: tuple(rng.uniform(-5.0, 5.0, 2)), BLUE_GOAL: tuple(rng.uniform(-5.0, 5.0, 2))}
+        name = YELLOW_GOAL if rng.random() < 0.5 else BLUE_GOAL
+        dx, dy = goals[name][0] - p[0], goals[name][1] - p[1]
+        heading, limit = rng.uniform(-math.pi, math.pi), rng.uniform(0.2, 1.2)
+        got = est._goal_in_view(name, dx, dy, goals, p, heading, limit)
+        mouth = est._mouth(name, dx, dy, goals, p)
+        inside = []
+        for d, a in mouth.points:
+            az = a - heading
+            az = az - _TWO_PI if az > math.pi else az + _TWO_PI if az <= -math.pi else az
+            if -limit <= az <= limit:
+                inside.append((d, az))
+        if inside:
+            want = (min(d for d, _ in inside),
+                    (min(az for _, az in inside) + max(az for _, az in inside)) / 2.0)
+        else:
+            want = (math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading))
+        cases["out" if not inside else "in" if len(inside) == len(mouth.points) else "partly"] += 1
+        assert got == pytest.approx(want, abs=1e-12)
+    assert min(cases.values()) > 100, cases  # every branch was taken
+
+
+def test_wrap_keeps_an_angle_in_range_and_wraps_the_rest():
+    from inference.estimation import wrap
+
+    assert wrap(0.3) == 0.3 and wrap(math.pi) == math.pi
+    assert abs(wrap(-math.pi)) == pytest.approx(math.pi)
+    assert wrap(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
+    assert math.isnan(wrap(float("nan")))
