@@ -211,6 +211,10 @@ class _Robot:
         self.arrival_ball: dict[str, tuple[float, float] | None] = {n: None for n in engine.names}
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
+        #: Where the performer was (odometry frame, m) over the last ``BALL_MOTION_S`` s while
+        #: the observer watches several performers: (stamp, point). How it moves, for the ball's
+        #: hand-over (IntentionEngine._update_ball_owner).
+        self.path: deque = deque()
 
 
 #: How fast (m/s) the position uncertainty of an unseen object grows in the observer's memory:
@@ -259,6 +263,15 @@ KEEP_BALL_M = 0.6
 BALL_ROLLING_MPS = 0.25
 BALL_MOTION_S = 0.5
 PUSH_CONE_DEG = 60.0
+#: A ball changes hands only by what the new robot does, never by where the observer's noise
+#: puts it (IntentionEngine._update_ball_owner): a rolling ball goes to a robot behind it that
+#: moves with it (its speed along the ball's motion at least ``MOVES_WITH_SHARE`` of the ball's),
+#: a resting one to a robot that came to it (nearer to it by ``CAME_TO_BALL_M`` m than
+#: ``BALL_MOTION_S`` s before). A ball that rolls to rest beside a robot standing by a goal
+#: was not moved by it; 6 m from the observer, that robot's estimate within ``OWN_BALL_M`` of
+#: the ball, and behind it, is noise.
+MOVES_WITH_SHARE = 0.5
+CAME_TO_BALL_M = 0.1
 
 
 def pushes(robot: tuple[float, float], ball: tuple[float, float], motion: tuple[float, float] | None) -> bool:
@@ -483,21 +496,57 @@ class IntentionEngine:
             if ball is None:
                 return
         motion = self._ball_motion(points) if len(self.robots) > 1 else None
+        stamp = self._last_stamp
+        for r in self.robots.values():
+            if r.last_seen != stamp:
+                r.path.clear()  # not seen now: its motion is not known
+        for tid, r in self.robots.items():
+            e = self.memory.get(f"{PERFORMER}:{tid}")
+            if e is not None and r.last_seen == stamp:
+                r.path.append((stamp, self._odom((e.x, e.y))))
+                while len(r.path) > 1 and stamp - r.path[1][0] >= BALL_MOTION_S:
+                    r.path.popleft()
         if self._owner in self.robots:
             e = self.memory.get(f"{PERFORMER}:{self._owner}")
             if e is not None and math.hypot(e.x - ball[0], e.y - ball[1]) <= KEEP_BALL_M:
                 return
         near, near_d = None, OWN_BALL_M
-        for tid in self.robots:
+        for tid, r in self.robots.items():
             e = self.memory.get(f"{PERFORMER}:{tid}")
             if e is not None:
                 d = math.hypot(e.x - ball[0], e.y - ball[1])
-                if d <= near_d and pushes((e.x, e.y), ball, motion):
+                if d <= near_d and pushes((e.x, e.y), ball, motion) and (
+                        self._owner is None or self._takes_ball(r, points[BALL], motion)):
                     near, near_d = tid, d
         if near is not None:
             self._owner = near
         elif self._owner not in self.robots:
             self._owner = None
+
+    def _takes_ball(self, robot: _Robot, ball: tuple[float, float], motion: tuple[float, float] | None) -> bool:
+        """Whether ``robot``, near the ball, takes it from the performer that has it: by its own
+        motion over its path (the last ``BALL_MOTION_S`` s, odometry frame): moving with the
+        ball at ``MOVES_WITH_SHARE`` of its speed while it rolls by ``motion`` (m over
+        ``BALL_MOTION_S``, the current frame), else having come ``CAME_TO_BALL_M`` nearer to the
+        resting ``ball`` (m, the current frame). A robot whose path is too short has not."""
+        path = robot.path
+        if len(path) < 2:
+            return False
+        (t0, p0), (t1, p1) = path[0], path[-1]
+        dt = t1 - t0
+        if dt < 0.6 * BALL_MOTION_S:
+            return False
+        if motion is not None:
+            # the robot's displacement, turned from the odometry frame into the current one
+            c, s_ = math.cos(self._pose.dth), math.sin(self._pose.dth)
+            dx, dy = p1[0] - p0[0], p1[1] - p0[1]
+            rx, ry = c * dx + s_ * dy, -s_ * dx + c * dy
+            m = math.hypot(*motion)
+            # along the ball's motion, per ball-motion window: both as fast over the same time
+            along = (rx * motion[0] + ry * motion[1]) / m * (BALL_MOTION_S / dt)
+            return along >= MOVES_WITH_SHARE * m
+        b = self._odom(ball)
+        return math.hypot(p0[0] - b[0], p0[1] - b[1]) - math.hypot(p1[0] - b[0], p1[1] - b[1]) >= CAME_TO_BALL_M
 
     def _ball_motion(self, points: dict[str, tuple[float, float]]) -> tuple[float, float] | None:
         """The ball's displacement (m, the observer's CURRENT frame) over the last

@@ -461,9 +461,11 @@ def test_the_balls_motion_counts_only_for_the_performer_that_moves_it(modules):
 
 
 def test_a_robot_beside_a_rolling_ball_or_near_a_dribbled_one_does_not_take_it(modules):
-    """The ball's mover keeps it while it stays within KEEP_BALL_M; once it is out of reach, a
-    robot beside the rolling ball does not take it (it did not set it rolling), a robot behind
-    it does, and a robot at a ball that lies still does."""
+    """The ball's mover keeps it while it stays within KEEP_BALL_M; once it is out of reach, the
+    ball changes hands only by what another robot does: a robot beside the rolling ball does not
+    take it (it did not set it rolling), nor one behind it that stands still; one behind it that
+    moves with it does; a robot that comes to a ball lying still takes it, from any side, and
+    one that a ball rolls up to and stops beside does not."""
     from inference.intention import KEEP_BALL_M, OWN_BALL_M, _Robot, pushes
 
     assert pushes((0.0, 0.0), (0.3, 0.0), (0.2, 0.0)) and not pushes((0.0, 0.3), (0.0, 0.0), (0.2, 0.0))
@@ -479,30 +481,45 @@ def test_a_robot_beside_a_rolling_ball_or_near_a_dribbled_one_does_not_take_it(m
         eng.memory.observe("performer:2", *other_at)
         return eng
 
-    def roll(eng, start, velocity, seconds=0.6, owner_at=None):
-        """The ball seen rolling from ``start`` at ``velocity`` (m/s) for ``seconds``, 30 Hz."""
+    def play(eng, ball_at, other_at, seconds=0.6):
+        """30 Hz for ``seconds``: the ball seen at ``ball_at(t)``, performer 2 at
+        ``other_at(t)`` (performer 1 stays), both performers seen every frame."""
         for k in range(int(seconds * 30) + 1):
             t = k / 30.0
             eng._last_stamp = t
-            ball = (start[0] + velocity[0] * t, start[1] + velocity[1] * t)
+            for r in eng.robots.values():
+                r.last_seen = t
+            ball = ball_at(t)
             eng.memory.observe("ball", *ball)
+            eng.memory.observe("performer:2", *other_at(t))
             eng._update_ball_owner({"ball": ball})
-        return ball
+        return eng._owner
+
+    def rolling(start, v):
+        return lambda t: (start[0] + v[0] * t, start[1] + v[1] * t)
+
+    def standing(at):
+        return lambda t: at
 
     # A dribbler 0.5 m behind its ball, another robot 0.3 m beside it: the dribbler keeps it.
     eng = engine_with((1.5, 0.0), (2.0, 0.3))
     eng.memory.observe("ball", 2.0, 0.0)
     eng._update_ball_owner({"ball": (2.0, 0.0)})
     assert eng._owner == 1
-    # Kicked away (the owner 2 m behind): a robot beside its path does not take it...
-    eng = engine_with((0.0, 0.0), (2.7, 0.35))
-    roll(eng, (2.0, 0.0), (1.0, 0.0))
-    assert eng._owner == 1
-    # ...a robot behind it (following it up) does.
-    eng = engine_with((0.0, 0.0), (2.3, 0.05))
-    roll(eng, (2.0, 0.0), (1.0, 0.0))
-    assert eng._owner == 2
-    # A ball lying still, its last mover away: the robot that comes to it takes it, from any side.
-    eng = engine_with((0.0, 0.0), (2.0, 0.35))
-    roll(eng, (2.0, 0.0), (0.0, 0.0))
-    assert eng._owner == 2
+    # Kicked away (the owner 2 m behind): a robot beside its path does not take it, moving or not...
+    assert play(engine_with((0.0, 0.0), (2.7, 0.35)), rolling((2.0, 0.0), (1.0, 0.0)), standing((2.7, 0.35))) == 1
+    assert play(engine_with((0.0, 0.0), (2.2, 0.25)), rolling((2.0, 0.0), (1.0, 0.0)),
+                rolling((2.2, 0.25), (1.0, 0.0))) == 1
+    # ...nor a robot behind it that stands still while the ball rolls through its reach...
+    assert play(engine_with((0.0, 0.0), (2.3, 0.05)), rolling((2.0, 0.0), (1.0, 0.0)), standing((2.3, 0.05))) == 1
+    # ...one behind it that follows it up does.
+    assert play(engine_with((0.0, 0.0), (1.9, 0.05)), rolling((2.0, 0.0), (1.0, 0.0)),
+                rolling((1.9, 0.05), (0.9, 0.0))) == 2
+    # A ball lying still, its last mover away: the robot that comes to it takes it, from any side...
+    assert play(engine_with((0.0, 0.0), (2.0, 0.9)), standing((2.0, 0.0)), rolling((2.0, 0.9), (0.0, -1.0))) == 2
+    # ...one standing still beside it does not, whatever the noise puts it at.
+    assert play(engine_with((0.0, 0.0), (2.0, 0.35)), standing((2.0, 0.0)), standing((2.0, 0.35))) == 1
+    # A ball rolled up to a robot standing at a goal and stopped there is not that robot's.
+    eng = engine_with((0.0, 0.0), (3.3, 0.0))
+    play(eng, rolling((2.0, 0.0), (1.0, 0.0)), standing((3.3, 0.0)), seconds=1.0)
+    assert play(eng, standing((3.0, 0.0)), standing((3.3, 0.0)), seconds=1.0) == 1
