@@ -76,6 +76,15 @@ def test_a_small_families_run_writes_everything_and_its_tomls_rerun(tmp_path, ca
     assert sum(sum(row.values()) for row in doc["confusion"].values()) == 8
     assert set(doc["confusion"]) == set(families())
     assert doc["brier"]["value"] is not None and 0.0 <= doc["brier"]["value"] <= 2.0
+    for s in doc["scenarios"]:  # right answers split by whether the performer did its task
+        if s["name"] == "none":
+            assert "by_task_done" not in s
+            continue
+        split = s["by_task_done"]
+        assert set(split) <= {"done", "not_done"} and sum(g["trials"] for g in split.values()) == 1
+        assert sum(g["successes"] for g in split.values()) == s["methods"]["value"]["successes"]
+        done = next(d for d in doc["demonstrations"] if d["family"] == s["name"])["task_done"]
+        assert ("done" if done else "not_done") in split
     for name in ("confusion.png", "calibration.png", "none.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     tomls = sorted((out / "scenarios").glob("*.toml"))

@@ -52,7 +52,7 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
                  artifact: str = "", progress: bool = True) -> dict:
     """Generate, run and score the families; write and return results.json's document."""
     from intentbot.commands.bench_table2 import artifact_record, plot_trial, run_jobs, summarise
-    from intentbot.experiments.families import UNKNOWN, brier, confusion, families, reliability
+    from intentbot.experiments.families import FAMILY_NONE, UNKNOWN, brier, confusion, families, reliability
 
     out.mkdir(parents=True, exist_ok=True)
     demos = write_demonstrations(per_module, seed, out)
@@ -66,10 +66,17 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
         ks = [k for k, d in enumerate(demos) if d["family"] == family]
         entry = summarise(family, family, [results[k] for k in ks])
         entry["source"] = str(out / "scenarios")
-        for key, of in (("by_manner", lambda d: d["manner"]), ("by_start_in_view", lambda d: "out" if d["out_of_view"] else "in")):
+        # By manner, by start in view, and by whether the performer did its task (the ground
+        # truth's: a shot that lost the ball and walked on to the goal did not): a family's
+        # misses among demonstrations that never showed the behaviour done are told apart.
+        for key, of in (("by_manner", lambda k: demos[k]["manner"]),
+                        ("by_start_in_view", lambda k: "out" if demos[k]["out_of_view"] else "in"),
+                        ("by_task_done", lambda k: "done" if results[k].task_done else "not_done")):
+            if key == "by_task_done" and family == FAMILY_NONE:
+                continue  # "none" has no task
             groups: dict[str, list] = {}
             for k in ks:
-                groups.setdefault(of(demos[k]), []).append(results[k].methods["value"].success)
+                groups.setdefault(of(k), []).append(results[k].methods["value"].success)
             entry[key] = {g: {"successes": sum(v), "trials": len(v)} for g, v in sorted(groups.items())}
         # Where the observer physically could not see what the truth needs: the demonstrations in
         # which it never had every object of the truth's module with the performer in view while
@@ -179,7 +186,7 @@ def plot_calibration(doc: dict, path: Path) -> Path:
 
 def _print(doc: dict) -> None:
     print(f"{'family':<16} {'trials':>6} {'value':>6} {'ci95':>11} {'transition':>10} {'learned':>8} {'smooth':>7} "
-          f"{'waypts':>7} {'still':>6} {'wander':>7} {'out-of-view':>11} {'never-had':>9}")
+          f"{'waypts':>7} {'still':>6} {'wander':>7} {'out-of-view':>11} {'never-had':>9} {'task-done':>9} {'not-done':>8}")
     for s in doc["scenarios"]:
         v, t = s["methods"]["value"], s["methods"]["transition"]
         bm = s["by_manner"]
@@ -188,9 +195,11 @@ def _print(doc: dict) -> None:
         ov_cell = f"{ov['successes']}/{ov['trials']}" if ov else "-"
         nh = s.get("never_had_objects")
         nh_cell = f"{nh['trials']}" if nh and s["name"] != "none" else "-"
+        td = s.get("by_task_done", {})
+        td_cell = {g: f"{td[g]['successes']}/{td[g]['trials']}" if g in td else "-" for g in ("done", "not_done")}
         print(f"{s['name']:<16} {s['trials']:>6} {100 * v['rate']:>5.0f}% [{100 * v['ci95'][0]:>3.0f},{100 * v['ci95'][1]:>4.0f}] "
               f"{100 * t['rate']:>9.0f}% {cell('learned'):>8} {cell('smooth'):>7} {cell('waypoints'):>7} {cell('still'):>6} "
-              f"{cell('wander'):>7} {ov_cell:>11} {nh_cell:>9}")
+              f"{cell('wander'):>7} {ov_cell:>11} {nh_cell:>9} {td_cell['done']:>9} {td_cell['not_done']:>8}")
     print(f"Brier (value): {doc['brier']['value']}, (transition): {doc['brier']['transition']}; probabilities "
           f"{doc['probability_source']}")
     print("confusion (value), truth -> {answer: count}:")
