@@ -613,18 +613,20 @@ class PerformerViewEstimator:
             mx, my = -ay / n, ax / n  # along the mouth
             half_w = self.field.goal_width / 2.0
             points9 = []
+            near, low, high = math.inf, math.inf, -math.inf
             for k in range(-4, 5):
                 s = half_w * k / 4.0
                 ox, oy = dx + s * mx, dy + s * my
-                points9.append((math.hypot(ox, oy), math.atan2(oy, ox)))
-            mid = points9[4][1]
-            span, near, low, high = 0.0, math.inf, math.inf, -math.inf
-            for d, a in points9:
-                off = abs(wrap(a - mid))
-                span = off if off > span else span
+                d, a = math.hypot(ox, oy), math.atan2(oy, ox)
+                points9.append((d, a))
                 near = d if d < near else near
                 low = a if a < low else low
                 high = a if a > high else high
+            mid = points9[4][1]
+            if high - low < math.pi:  # no direction wrapped: the extremes bound the span
+                span = max(high - mid, mid - low)
+            else:
+                span = max(abs(wrap(a - mid)) for _, a in points9)
             mouth = _Mouth(tuple(points9), mid, span, near, low, high)
         self._mouths[name] = (key, mouth)
         return mouth

@@ -497,15 +497,14 @@ class IntentionEngine:
                 return
         motion = self._ball_motion(points) if len(self.robots) > 1 else None
         stamp = self._last_stamp
-        for r in self.robots.values():
-            if r.last_seen != stamp:
-                r.path.clear()  # not seen now: its motion is not known
-        for tid, r in self.robots.items():
+        for tid, r in self.robots.items() if len(self.robots) > 1 else ():
             e = self.memory.get(f"{PERFORMER}:{tid}")
-            if e is not None and r.last_seen == stamp:
-                r.path.append((stamp, self._odom((e.x, e.y))))
-                while len(r.path) > 1 and stamp - r.path[1][0] >= BALL_MOTION_S:
-                    r.path.popleft()
+            if e is None or r.last_seen != stamp:
+                r.path.clear()  # not seen now: its motion is not known
+                continue
+            r.path.append((stamp, self._odom((e.x, e.y))))
+            while len(r.path) > 1 and stamp - r.path[1][0] >= BALL_MOTION_S:
+                r.path.popleft()
         if self._owner in self.robots:
             e = self.memory.get(f"{PERFORMER}:{self._owner}")
             if e is not None and math.hypot(e.x - ball[0], e.y - ball[1]) <= KEEP_BALL_M:
