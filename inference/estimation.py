@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from inference.view import ObjectView, SelfView, azimuth_of_column
 from robot.camera_model import CameraMount, Intrinsics, floor_centre_of, floor_row, width_on_floor
@@ -314,12 +315,12 @@ _TWO_PI = 2.0 * math.pi
 _GOALS = (YELLOW_GOAL, BLUE_GOAL)
 
 
-@dataclass(frozen=True)
-class _Mouth:
+class _Mouth(NamedTuple):
     """A goal's mouth as the performer sees it (:meth:`PerformerViewEstimator._mouth`):
     ``points`` 9 (distance m, direction rad) across it, observer frame; ``mid`` the middle's
     direction, ``span`` the largest angle of a point from it (rad), ``near`` the nearest point's
-    distance (m), ``low`` / ``high`` the smallest and largest direction (rad)."""
+    distance (m), ``low`` / ``high`` the smallest and largest direction (rad). Made per goal per
+    frame (a named tuple)."""
 
     points: tuple[tuple[float, float], ...]
     mid: float

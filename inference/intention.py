@@ -135,21 +135,19 @@ def track_is_sane(t: object, width: int, height: int) -> bool:
     u, v, bottom, w, h, age = t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s
     if (u.__class__ is float and v.__class__ is float and bottom.__class__ is float and w.__class__ is float
             and h.__class__ is float and age.__class__ is float):
-        # The common case, all floats (the test below, without its type checks).
+        # The common case, all floats: only finiteness is left to check.
         if not (isfinite(u) and isfinite(v) and isfinite(bottom) and isfinite(w) and isfinite(h) and isfinite(age)):
             return False
-        if w <= 0 or h <= 0 or w > 4 * width or h > 4 * height:
+    else:
+        try:
+            for x in (u, v, bottom, w, h, age):
+                if not isinstance(x, (int, float)) or not isfinite(x):
+                    return False
+        except (TypeError, OverflowError):  # an int too large for a float
             return False
-        return -width <= u <= 2 * width and -height <= bottom <= 2 * height
-    try:
-        for x in (t.u, t.v, t.bottom, t.width, t.height, t.since_seen_s):
-            if x.__class__ is not float and not isinstance(x, (int, float)) or not math.isfinite(x):
-                return False
-    except (AttributeError, TypeError):
+    if w <= 0 or h <= 0 or w > 4 * width or h > 4 * height:
         return False
-    if t.width <= 0 or t.height <= 0 or t.width > 4 * width or t.height > 4 * height:
-        return False
-    return -width <= t.u <= 2 * width and -height <= t.bottom <= 2 * height
+    return -width <= u <= 2 * width and -height <= bottom <= 2 * height
 
 
 #: A value state from which the module's task was achieved in at least this share of its learned
@@ -496,15 +494,16 @@ class IntentionEngine:
             if ball is None:
                 return
         motion = self._ball_motion(points) if len(self.robots) > 1 else None
-        stamp = self._last_stamp
-        for tid, r in self.robots.items() if len(self.robots) > 1 else ():
-            e = self.memory.get(f"{PERFORMER}:{tid}")
-            if e is None or r.last_seen != stamp:
-                r.path.clear()  # not seen now: its motion is not known
-                continue
-            r.path.append((stamp, self._odom((e.x, e.y))))
-            while len(r.path) > 1 and stamp - r.path[1][0] >= BALL_MOTION_S:
-                r.path.popleft()
+        if len(self.robots) > 1:  # each robot's path, for the hand-over (_takes_ball)
+            stamp = self._last_stamp
+            for tid, r in self.robots.items():
+                e = self.memory.get(f"{PERFORMER}:{tid}")
+                if e is None or r.last_seen != stamp:
+                    r.path.clear()  # not seen now: its motion is not known
+                    continue
+                r.path.append((stamp, self._odom((e.x, e.y))))
+                while len(r.path) > 1 and stamp - r.path[1][0] >= BALL_MOTION_S:
+                    r.path.popleft()
         if self._owner in self.robots:
             e = self.memory.get(f"{PERFORMER}:{self._owner}")
             if e is not None and math.hypot(e.x - ball[0], e.y - ball[1]) <= KEEP_BALL_M:

@@ -59,16 +59,20 @@ def axis_weights(x: float, centres: tuple[float, ...]) -> tuple[tuple[int, float
 
 def continuous_value(var: StateVariable, view: SelfView) -> float | None:
     """The unquantised value of an ordered variable in ``view`` (row px, theta rad), or None when
-    it is out of sight / undefined (the same rules as :func:`inference.modules.variable_value`)."""
-    first = view.get(var.objects[0])
-    if not first.in_view or first.y is None:
+    it is out of sight / undefined (the same rules as :func:`inference.modules.variable_value`).
+    Called per variable per module per frame: it reads the view's objects directly (an object
+    is in view when its visibility is not OUT and it has a row, :attr:`ObjectView.in_view`)."""
+    objects = view.objects
+    first = objects.get(var.objects[0], _NOT_SEEN)
+    if first.visibility == _OUT or first.y is None:
         return None
-    if var.kind == "y":
+    kind = var.kind
+    if kind == "y":
         y = float(first.y)
         return y if math.isfinite(y) else None
-    if var.kind == "theta":
-        second = view.get(var.objects[1])
-        if not second.in_view or first.azimuth is None or second.azimuth is None:
+    if kind == "theta":
+        second = objects.get(var.objects[1], _NOT_SEEN)
+        if second.visibility == _OUT or second.y is None or first.azimuth is None or second.azimuth is None:
             return None
         th = _wrap(float(second.azimuth) - float(first.azimuth))
         return th if math.isfinite(th) else None
@@ -89,12 +93,9 @@ class ValueInterpolator:
             place.append(p)
             p *= v.n_values
         self.place = tuple(reversed(place))
-        # What state_and_value reads of each variable, looked up once: (kind, first object,
-        # second object or None, edges, bin centres or () when not interpolated, place value,
-        # out value, the variable).
-        self._plan = tuple(
-            (v.kind, v.objects[0], v.objects[1] if v.kind == "theta" else None, v.edges, c, pl, v.out_value, v)
-            for v, c, pl in zip(self.vars, self.centres, self.place))
+        # What state_and_value reads of each variable, looked up once: (the variable, its edges,
+        # its bin centres or () when it is not interpolated, place value, out value).
+        self._plan = tuple((v, v.edges, c, pl, v.out_value) for v, c, pl in zip(self.vars, self.centres, self.place))
 
     def value(self, view: SelfView) -> float | None:
         """Interpolated V (see the module docstring) of the module's state in ``view``."""
@@ -107,38 +108,19 @@ class ValueInterpolator:
         :func:`inference.modules.variable_value`), V as :meth:`value`."""
         state = base = 0  # base: the table index's part fixed on every corner
         corners = [(1.0, 0)]  # (weight, table index less base) of the interpolation cell's corners
-        objects = view.objects
-        for kind, o0, o1, edges, c, pl, out, var in self._plan:
-            # The continuous value (continuous_value's rules, read straight from the view).
-            x = None
-            if c:
-                first = objects.get(o0, _NOT_SEEN)
-                if first.visibility != _OUT and first.y is not None:
-                    if kind == "y":
-                        x = float(first.y)
-                        if not math.isfinite(x):
-                            x = None
-                    elif kind == "theta":
-                        second = objects.get(o1, _NOT_SEEN)
-                        if (second.visibility != _OUT and second.y is not None
-                                and first.azimuth is not None and second.azimuth is not None):
-                            x = _wrap(float(second.azimuth) - float(first.azimuth))
-                            if not math.isfinite(x):
-                                x = None
+        for var, edges, c, pl, out in self._plan:
+            x = continuous_value(var, view) if c else None
             if x is None:
                 idx = out if c else variable_value(var, view)
                 base += out * pl
             else:
-                idx = bisect.bisect_right(edges, x)  # quantise
-                if x <= c[0]:
-                    pass
-                elif x >= c[-1]:
-                    base += (len(c) - 1) * pl
+                idx = quantise(x, edges)
+                axis = axis_weights(x, c)
+                if len(axis) == 1:
+                    base += axis[0][0] * pl
                 else:
-                    k = bisect.bisect_right(c, x) - 1
-                    t = (x - c[k]) / (c[k + 1] - c[k])
-                    w0, w1 = 1.0 - t, t
-                    a0, a1 = k * pl, (k + 1) * pl
+                    (k0, w0), (k1, w1) = axis
+                    a0, a1 = k0 * pl, k1 * pl
                     corners = [(w * w0, s + a0) for w, s in corners] + [(w * w1, s + a1) for w, s in corners]
             state += idx * pl  # the same mixed-radix place values as the table's corners
         num = den = 0.0

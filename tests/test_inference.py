@@ -24,6 +24,17 @@ def _perf(tid=1, **kw):
     return Track(**base)
 
 
+def test_a_track_of_numbers_of_any_type_is_checked_without_raising():
+    from inference.intention import track_is_sane
+
+    assert track_is_sane(_perf(), 320, 240)
+    assert track_is_sane(_perf(u=160, bottom=130, width=40, height=20), 320, 240)  # ints are numbers
+    for bad in (dict(u="160"), dict(width=10 ** 400), dict(u=float("nan")), dict(height=float("-inf")),
+                dict(u=None), dict(width=0.0), dict(u=1e6), dict(since_seen_s=[0.0])):
+        assert not track_is_sane(_perf(**bad), 320, 240), bad
+    assert not track_is_sane("junk", 320, 240)
+
+
 @pytest.mark.timeout(20)
 def test_garbage_tracks_are_dropped_and_counted_never_raised(modules):
     eng, base = IntentionEngine(modules), TransitionBaseline(modules)
