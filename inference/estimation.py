@@ -316,18 +316,34 @@ _GOALS = (YELLOW_GOAL, BLUE_GOAL)
 
 
 class _Mouth(NamedTuple):
-    """A goal's mouth as the performer sees it (:meth:`PerformerViewEstimator._mouth`):
-    ``points`` 9 (distance m, direction rad) across it, observer frame; ``mid`` the middle's
-    direction, ``span`` the largest angle of a point from it (rad), ``near`` the nearest point's
-    distance (m), ``low`` / ``high`` the smallest and largest direction (rad). Made per goal per
-    frame (a named tuple)."""
+    """A goal's mouth as the performer sees it (:meth:`PerformerViewEstimator._mouth`), in the
+    observer's frame: the segment from the performer's offset (``dx``, ``dy``) m to the mouth's
+    centre, ``half_width`` m either side along the unit vector (``ux``, ``uy``); of its 9
+    points (:meth:`points`), ``mid`` the middle's direction, ``span`` the largest angle of a
+    point from it (rad), ``near`` the nearest point's distance (m), ``low`` / ``high`` the
+    smallest and largest direction (rad). Made per goal per frame (a named tuple)."""
 
-    points: tuple[tuple[float, float], ...]
+    dx: float
+    dy: float
+    ux: float
+    uy: float
+    half_width: float
     mid: float
     span: float
     near: float
     low: float
     high: float
+
+    def point(self, k: int) -> tuple[float, float]:
+        """Point ``k`` (-4 .. 4, 0 the middle): (distance m, direction rad)."""
+        s = self.half_width * k / 4.0
+        ox, oy = self.dx + s * self.ux, self.dy + s * self.uy
+        return math.hypot(ox, oy), math.atan2(oy, ox)
+
+    def points(self) -> list[tuple[float, float]]:
+        return [self.point(k) for k in range(-4, 5)]
+
+
 #: How the performer's heading is taken (see :class:`PerformerViewEstimator`).
 HEADING_MODES = ("module", "travel")
 #: Default of PerformerViewEstimator.offset_tau_s (s).
@@ -613,22 +629,28 @@ class PerformerViewEstimator:
         if n >= 1e-6:
             mx, my = -ay / n, ax / n  # along the mouth
             half_w = self.field.goal_width / 2.0
-            points9 = []
-            near, low, high = math.inf, math.inf, -math.inf
-            for k in range(-4, 5):
-                s = half_w * k / 4.0
-                ox, oy = dx + s * mx, dy + s * my
-                d, a = math.hypot(ox, oy), math.atan2(oy, ox)
-                points9.append((d, a))
-                near = d if d < near else near
-                low = a if a < low else low
-                high = a if a > high else high
-            mid = points9[4][1]
-            if high - low < math.pi:  # no direction wrapped: the extremes bound the span
+            # The 9 points are _Mouth.point's; only the ends, the middle and the two around the
+            # foot of the perpendicular from the performer are needed here.
+            s = half_w  # the ends, k = -4 and 4
+            a_first = math.atan2(dy - s * my, dx - s * mx)
+            a_last = math.atan2(dy + s * my, dx + s * mx)
+            mid = math.atan2(dy, dx)
+            if abs(a_last - a_first) < math.pi:
+                # No direction wrapped: along a straight segment the direction turns one way, so
+                # the ends are the extremes; its distance is convex along it, so the nearest of
+                # the 9 points is one of the two around the perpendicular's foot.
+                low, high = (a_first, a_last) if a_first < a_last else (a_last, a_first)
                 span = max(high - mid, mid - low)
+                k = max(-4, min(3, math.floor(-(dx * mx + dy * my) / half_w * 4.0)))
+                s0, s1 = half_w * k / 4.0, half_w * (k + 1) / 4.0
+                near = min(math.hypot(dx + s0 * mx, dy + s0 * my), math.hypot(dx + s1 * mx, dy + s1 * my))
             else:
-                span = max(abs(wrap(a - mid)) for _, a in points9)
-            mouth = _Mouth(tuple(points9), mid, span, near, low, high)
+                pts = _Mouth(dx, dy, mx, my, half_w, mid, 0.0, 0.0, 0.0, 0.0).points()
+                dirs = [a for _, a in pts]
+                low, high = min(dirs), max(dirs)
+                span = max(abs(wrap(a - mid)) for a in dirs)
+                near = min(d for d, _ in pts)
+            mouth = _Mouth(dx, dy, mx, my, half_w, mid, span, near, low, high)
         self._mouths[name] = (key, mouth)
         return mouth
 
@@ -656,7 +678,7 @@ class PerformerViewEstimator:
         if -limit <= lo and hi <= limit:
             return mouth.near, (lo + hi) / 2.0
         near, lo, hi = math.inf, math.inf, -math.inf
-        for d, a in mouth.points:
+        for d, a in mouth.points():
             az = a - heading
             if az > math.pi:
                 az -= _TWO_PI

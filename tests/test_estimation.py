@@ -478,7 +478,8 @@ def test_in_a_dropped_frame_the_coasting_boxes_still_say_who_hides_whom():
 
 def test_the_goal_mouth_shortcuts_give_what_scanning_every_point_gives():
     """_goal_in_view skips its scan of the mouth's points when the whole mouth lies off the
-    heading or within the view; the answer must be the scan's, at any geometry."""
+    heading or within the view, and _mouth sums the mouth up from its ends and the points
+    around the perpendicular's foot; the answers must be the full scan's, at any geometry."""
     from inference.estimation import _TWO_PI, point_direction, wrap
     from robot.field import BLUE_GOAL, YELLOW_GOAL
 
@@ -493,8 +494,14 @@ def test_the_goal_mouth_shortcuts_give_what_scanning_every_point_gives():
         heading, limit = rng.uniform(-math.pi, math.pi), rng.uniform(0.2, 1.2)
         got = est._goal_in_view(name, dx, dy, goals, p, heading, limit)
         mouth = est._mouth(name, dx, dy, goals, p)
+        pts = mouth.points()
+        # the mouth's summary is its 9 points' (the nearest, the extreme directions, the span)
+        assert mouth.near == pytest.approx(min(d for d, _ in pts), abs=1e-12)
+        assert mouth.span == pytest.approx(max(abs(wrap(a - mouth.mid)) for _, a in pts), abs=1e-12)
+        if mouth.high - mouth.low < math.pi:
+            assert (mouth.low, mouth.high) == pytest.approx((min(a for _, a in pts), max(a for _, a in pts)), abs=1e-12)
         inside = []
-        for d, a in mouth.points:
+        for d, a in pts:
             az = a - heading
             az = az - _TWO_PI if az > math.pi else az + _TWO_PI if az <= -math.pi else az
             if -limit <= az <= limit:
@@ -504,7 +511,7 @@ def test_the_goal_mouth_shortcuts_give_what_scanning_every_point_gives():
                     (min(az for _, az in inside) + max(az for _, az in inside)) / 2.0)
         else:
             want = (math.hypot(dx, dy), wrap(point_direction(dx, dy) - heading))
-        cases["out" if not inside else "in" if len(inside) == len(mouth.points) else "partly"] += 1
+        cases["out" if not inside else "in" if len(inside) == len(pts) else "partly"] += 1
         assert got == pytest.approx(want, abs=1e-12)
     assert min(cases.values()) > 100, cases  # every branch was taken
 
