@@ -745,7 +745,7 @@ class IntentionEngine:
                     s, v = interpolators[name].state_and_value(view)
                 else:
                     s, v = self._value_state(self.specs[name], view), None
-                # The debounced value state (:meth:`_accept_state`).
+                # The debounced value state (hysteresis at bin edges, see the module docstring).
                 state[name], pending[name] = debounce_state(state[name], pending[name], s, debounce)
                 if v is None and state[name] is not None:
                     v = tables[name][state[name]]
@@ -834,11 +834,6 @@ class IntentionEngine:
         if acc:
             tracker.update_one(name, sum(acc) / len(acc), last_state in arrival)
             robot.replayed += 1
-
-    def _accept_state(self, robot: _Robot, name: str, s: int) -> None:
-        """The debounced value state (hysteresis at bin edges, see the module docstring)."""
-        robot.state[name], robot.pending[name] = debounce_state(
-            robot.state[name], robot.pending[name], s, self.debounce_frames)
 
     def _tick(self, robot: _Robot, stamp: float) -> dict[str, float]:
         """Interp mode: section 2.4's update once per evidence period, on the MEAN interpolated V
