@@ -31,6 +31,9 @@ def test_generated_scenes_are_valid_feasible_and_balanced():
                     assert off >= HFOV_DEG / 2 + 15 - 0.1
                 else:
                     assert off <= 15.0 + 0.1
+                first = (lay.ball if fam not in ("GoToYellow", "GoToBlue")
+                         else ((1.0 if fam == "GoToYellow" else -1.0) * f.length / 2.0, 0.0))
+                assert facts["start_distance_m"] == pytest.approx(math.hypot(p.x - first[0], p.y - first[1]), abs=2e-3)
                 if fam == FAMILY_NONE:
                     assert sc.controller in ("still", "wander")
                     assert min(math.hypot(p.x - b[0], p.y - b[1]) for b in (lay.ball, lay.teammate1, lay.teammate2)) >= 0.9
@@ -89,6 +92,7 @@ def test_a_small_families_run_writes_everything_and_its_tomls_rerun(tmp_path, ca
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     tomls = sorted((out / "scenarios").glob("*.toml"))
     assert len(tomls) == 8 and len(doc["demonstrations"]) == 8
+    assert all(0.45 <= d["start_distance_m"] <= 8.0 for d in doc["demonstrations"])
     by_file = {d["file"]: d for d in doc["demonstrations"]}
     for path in tomls:  # the same trial again, from the file alone and its seed
         d = by_file[str(path)]

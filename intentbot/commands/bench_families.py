@@ -94,7 +94,8 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
     for k, d in enumerate(demos):
         r = results[k]
         doc["demonstrations"].append({
-            **{key: d[key] for key in ("family", "file", "seed", "manner", "out_of_view", "detection_px", "drop_rate")},
+            **{key: d[key] for key in ("family", "file", "seed", "manner", "out_of_view", "start_distance_m",
+                                       "detection_px", "drop_rate")},
             "task_done": r.task_done, "duration_s": round(r.duration_s, 3),
             "evidence_share": r.performers[0].evidence_share if r.performers else None,
             "final": {m: r.methods[m].final for m in r.methods},

@@ -193,7 +193,9 @@ def _draw_point(rng: random.Random, mx: float, my: float) -> tuple[float, float]
 
 def generate(family: str, i: int, seed: int, field_spec: FieldSpec | None = None, tries: int = 2000) -> tuple[dict, dict]:
     """Demonstration ``i`` of ``family`` in a run seeded ``seed``: (scenario document, facts
-    about it: ``seed`` (its trial seed), ``manner``, ``out_of_view``). Deterministic."""
+    about it: ``seed`` (its trial seed), ``manner``, ``out_of_view``, ``start_distance_m`` (the
+    performer's start to the goal mouth's centre for a go-to-goal, else to the ball, m)).
+    Deterministic."""
     f = field_spec or FieldSpec()
     rng = random.Random(f"families:{seed}:{family}:{i}:scene")
     # Manners take turns and every fifth starts out of view (balanced), from a per-family offset.
@@ -250,7 +252,11 @@ def generate(family: str, i: int, seed: int, field_spec: FieldSpec | None = None
                "teammate1": {"start": {"x": t1[0], "y": t1[1]}},
                "teammate2": {"start": {"x": t2[0], "y": t2[1]}},
                "noise": {"detection_px": detection_px, "drop_rate": drop_rate}}
-        return doc, {"seed": demo_seed(seed, family, i), "manner": manner, "out_of_view": out_of_view}
+        # How far the performer starts from where its task first takes it (m): the goal mouth's
+        # centre for a go-to-goal, else the ball (a "none" performer's nearest thing to go for).
+        first = target_of(family, f, mates) if family in ("GoToYellow", "GoToBlue") else ball
+        return doc, {"seed": demo_seed(seed, family, i), "manner": manner, "out_of_view": out_of_view,
+                     "start_distance_m": round(math.hypot(first[0] - perf[0], first[1] - perf[1]), 3)}
     raise RuntimeError(f"no feasible scene for {family} #{i} in {tries} draws")
 
 
