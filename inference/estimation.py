@@ -334,14 +334,18 @@ class _Mouth(NamedTuple):
     low: float
     high: float
 
-    def point(self, k: int) -> tuple[float, float]:
-        """Point ``k`` (-4 .. 4, 0 the middle): (distance m, direction rad)."""
-        s = self.half_width * k / 4.0
-        ox, oy = self.dx + s * self.ux, self.dy + s * self.uy
-        return math.hypot(ox, oy), math.atan2(oy, ox)
-
     def points(self) -> list[tuple[float, float]]:
-        return [self.point(k) for k in range(-4, 5)]
+        """The 9 points (:func:`mouth_point`), k = -4 .. 4."""
+        return [mouth_point(self.dx, self.dy, self.ux, self.uy, self.half_width, k) for k in range(-4, 5)]
+
+
+def mouth_point(dx: float, dy: float, ux: float, uy: float, half_width: float, k: int) -> tuple[float, float]:
+    """Point ``k`` (-4 .. 4, 0 the middle) of a goal's mouth whose centre is at (``dx``, ``dy``) m
+    from the performer, ``half_width`` m either side along the unit (``ux``, ``uy``): (distance
+    m, direction rad) from the performer."""
+    s = half_width * k / 4.0
+    ox, oy = dx + s * ux, dy + s * uy
+    return math.hypot(ox, oy), math.atan2(oy, ox)
 
 
 #: How the performer's heading is taken (see :class:`PerformerViewEstimator`).
@@ -629,12 +633,11 @@ class PerformerViewEstimator:
         if n >= 1e-6:
             mx, my = -ay / n, ax / n  # along the mouth
             half_w = self.field.goal_width / 2.0
-            # The 9 points are _Mouth.point's; only the ends, the middle and the two around the
+            # Of the 9 points (mouth_point), only the ends, the middle and the two around the
             # foot of the perpendicular from the performer are needed here.
-            s = half_w  # the ends, k = -4 and 4
-            a_first = math.atan2(dy - s * my, dx - s * mx)
-            a_last = math.atan2(dy + s * my, dx + s * mx)
-            mid = math.atan2(dy, dx)
+            a_first = mouth_point(dx, dy, mx, my, half_w, -4)[1]
+            a_last = mouth_point(dx, dy, mx, my, half_w, 4)[1]
+            mid = mouth_point(dx, dy, mx, my, half_w, 0)[1]
             if abs(a_last - a_first) < math.pi:
                 # No direction wrapped: along a straight segment the direction turns one way, so
                 # the ends are the extremes; its distance is convex along it, so the nearest of
@@ -642,8 +645,7 @@ class PerformerViewEstimator:
                 low, high = (a_first, a_last) if a_first < a_last else (a_last, a_first)
                 span = max(high - mid, mid - low)
                 k = max(-4, min(3, math.floor(-(dx * mx + dy * my) / half_w * 4.0)))
-                s0, s1 = half_w * k / 4.0, half_w * (k + 1) / 4.0
-                near = min(math.hypot(dx + s0 * mx, dy + s0 * my), math.hypot(dx + s1 * mx, dy + s1 * my))
+                near = min(mouth_point(dx, dy, mx, my, half_w, k)[0], mouth_point(dx, dy, mx, my, half_w, k + 1)[0])
             else:
                 pts = _Mouth(dx, dy, mx, my, half_w, mid, 0.0, 0.0, 0.0, 0.0).points()
                 dirs = [a for _, a in pts]

@@ -535,10 +535,7 @@ class IntentionEngine:
         if dt < 0.6 * BALL_MOTION_S:
             return False
         if motion is not None:
-            # the robot's displacement, turned from the odometry frame into the current one
-            c, s_ = math.cos(self._pose.dth), math.sin(self._pose.dth)
-            dx, dy = p1[0] - p0[0], p1[1] - p0[1]
-            rx, ry = c * dx + s_ * dy, -s_ * dx + c * dy
+            rx, ry = self._odom_direction(p1[0] - p0[0], p1[1] - p0[1])
             m = math.hypot(*motion)
             # along the ball's motion, per ball-motion window: both as fast over the same time
             along = (rx * motion[0] + ry * motion[1]) / m * (BALL_MOTION_S / dt)
@@ -565,9 +562,12 @@ class IntentionEngine:
         x1, y1 = path[-1][1]
         if math.hypot(x1 - x0, y1 - y0) < BALL_ROLLING_MPS * dt:
             return None
-        # odometry frame -> the current frame: a direction turns by minus the observer's heading
+        return self._odom_direction(x1 - x0, y1 - y0)
+
+    def _odom_direction(self, dx: float, dy: float) -> tuple[float, float]:
+        """A displacement (m) in the observer's odometry frame, in its current frame: it turns
+        by minus the observer's heading (no translation: a direction, not a point)."""
         c, s_ = math.cos(self._pose.dth), math.sin(self._pose.dth)
-        dx, dy = x1 - x0, y1 - y0
         return c * dx + s_ * dy, -s_ * dx + c * dy
 
     def _points_for(self, tid: int, robot: _Robot, points: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
