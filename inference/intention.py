@@ -160,6 +160,20 @@ SELF_ARRIVALS = ("ball_reached", "at_goal")
 #: lay when the performer arrived is no longer standing at an achieved "go to the ball": it
 #: dribbles, which is another task.
 ARRIVAL_BALL_MOVED_M = 0.3
+#: An arrival lasts while the performer stays within this distance (m, odometry frame) of where
+#: it arrived, though its estimated state leaves the arrival states: at a few metres the
+#: estimate of a robot standing still moves across a bin edge and back (a camera row is
+#: 0.1-0.2 m of range at 3-4 m), the robot did not.
+ARRIVAL_STAY_M = 0.2
+#: An arrival begins only where the performer came: it stands at least ARRIVAL_CAME_M (m,
+#: odometry frame) from the oldest point of its remembered path (``memory_s`` back, or where it
+#: was first seen). A robot standing near a goal whose estimate jitters into the arrival bin
+#: and out has come nowhere; one found at its goal late (the goal seen only then) came.
+ARRIVAL_CAME_M = 0.3
+#: An arrival names its go-to module (g raised to the name level, when rises of its V led
+#: there) once the performer has stood arrived this long (s): a robot passing through a go-to's
+#: arrival states on its way elsewhere has not stopped where the task is achieved.
+ARRIVAL_NAME_S = 1.0
 
 
 def arrival_states(modules, name: str, share: float = ARRIVAL_SHARE, min_visits: int = ARRIVAL_MIN_VISITS) -> frozenset:
@@ -205,8 +219,12 @@ class _Robot:
         self.ball_held: tuple[float, float] | None = None
         #: The ball (odometry frame, m) in this frame, when known (None: not).
         self.ball_now: tuple[float, float] | None = None
-        #: Where the ball was when each ball module's arrival began (odometry frame, m).
-        self.arrival_ball: dict[str, tuple[float, float] | None] = {n: None for n in engine.names}
+        #: The performer (odometry frame, m) as last estimated (None: not yet).
+        self.perf_now: tuple[float, float] | None = None
+        #: Each module's arrival under way: [where the performer arrived, where the ball lay
+        #: then (None: not known yet, or not a module of the ball)] (odometry frame, m), when it
+        #: began (s), whether it named its module yet; None: not arrived.
+        self.arrival_from: dict[str, list | None] = {n: None for n in engine.names}
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
         #: Where the performer was (odometry frame, m) over the last ``BALL_MOTION_S`` s while
@@ -375,6 +393,10 @@ class IntentionEngine:
         # the ball achieves: standing there is no exemption from the stall.
         self.arrival = {n: (arrival_states(modules, n) if self.specs[n].reward.get("event") in SELF_ARRIVALS
                             else frozenset()) for n in self.names}
+        #: What a period of such a module reads while the performer has arrived: the task's
+        #: reward, the value of the achieved state (its learning episode ended there with it),
+        #: above every V on the way. Arriving is the last rise; leaving, a fall.
+        self.achieved = {n: float(self.specs[n].reward.get("value", 1.0)) for n in self.names if self.arrival[n]}
         self.value_mode = value_mode
         self.evidence_period_s = float(evidence_period_s) if value_mode == "interp" else 0.0
         self.beta = beta
@@ -718,13 +740,15 @@ class IntentionEngine:
         # (see _performer_point); never seen whole yet, no evidence this frame (V and g stay).
         interp = self.value_mode == "interp"
         e = self.memory.get(f"{PERFORMER}:{perf.track_id}")
+        ball = points.get(BALL)
+        robot.ball_now = None if ball is None else self._odom(ball)
         if perf.track_id in self._whole and e is not None:
-            pp = (e.x, e.y) if e is not None else None
+            pp = (e.x, e.y)
+            robot.perf_now = self._odom(pp)
             view = robot.estimator.estimate(frame, perf, points, pp)
             observed = robot.estimator.last_observed
             per_module = self.heading_mode == "module"
-            if self.replay:
-                self._extend_trail(robot, frame.stamp, pp, points)
+            self._extend_trail(robot, frame.stamp)
             objects_of = self.objects
             evidence = {n: objects_of[n] <= observed for n in self.names}
             # Looked up once per frame, not once per module (the step's cost is per module).
@@ -756,8 +780,6 @@ class IntentionEngine:
                     a[1] += 1
         else:
             evidence = dict.fromkeys(self.names, False)
-        ball = points.get(BALL)
-        robot.ball_now = None if ball is None else self._odom(ball)
         values = dict(robot.v_now)
         if not interp:
             # Section 2.4 frame by frame; only modules that got evidence this frame may move g.
@@ -785,10 +807,9 @@ class IntentionEngine:
             self._pose_inverse = (self._pose, inv)
         return move_point(p, inv)
 
-    def _extend_trail(self, robot: _Robot, stamp: float, pp, points) -> None:
+    def _extend_trail(self, robot: _Robot, stamp: float) -> None:
         trail = robot.trail
-        ball = points.get(BALL)
-        trail.append((stamp, self._odom(pp), None if ball is None else self._odom(ball)))
+        trail.append((stamp, robot.perf_now, robot.ball_now))
         while trail and stamp - trail[0][0] > self.memory_s:
             trail.popleft()
 
@@ -825,15 +846,25 @@ class IntentionEngine:
             t0 = stamp if t0 is None else t0
             k = int((stamp - t0) // period) if period > 0 else len(acc)
             if bucket is not None and k != bucket and acc:
-                tracker.update_one(name, sum(acc) / len(acc), last_state in arrival)
+                here = last_state in arrival
+                tracker.update_one(name, self._period_value(name, sum(acc) / len(acc), here), here)
                 robot.replayed += 1
                 acc = []
             bucket = k
             acc.append(v)
             last_state = self._value_state(spec, view)
         if acc:
-            tracker.update_one(name, sum(acc) / len(acc), last_state in arrival)
+            here = last_state in arrival
+            tracker.update_one(name, self._period_value(name, sum(acc) / len(acc), here), here)
             robot.replayed += 1
+
+    def _period_value(self, name: str, mean: float | None, arrived: bool) -> float | None:
+        """The V an evidence period of module ``name`` counts: the mean V of its frames, or the
+        task's reward (:attr:`achieved`) while the performer has arrived where a go-to module's
+        task is achieved."""
+        if arrived and mean is not None and name in self.achieved:
+            return self.achieved[name]
+        return mean
 
     def _tick(self, robot: _Robot, stamp: float) -> dict[str, float]:
         """Interp mode: section 2.4's update once per evidence period, on the MEAN interpolated V
@@ -850,22 +881,51 @@ class IntentionEngine:
             means[n] = total / k if k else None
             robot.acc[n] = [0.0, 0]
         robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
-        arrived = {n: self._arrived(robot, n) for n in self.names}
-        return robot.reliability.update(means, arrived)
+        arrived = {n: self._arrived(robot, n, stamp) for n in self.names}
+        g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived)
+        for n in self.achieved:
+            a = robot.arrival_from[n]
+            if arrived[n] and not a[3] and stamp - a[2] >= ARRIVAL_NAME_S - 1e-9:
+                # Arrived where the task is achieved, and stopped there, after rises of V: the
+                # go-to's task is done before the observer's eyes; it is named, however short
+                # the approach was (few periods, few rises).
+                a[3] = True
+                if 0.0 < g[n] < self.name_level:
+                    g[n] = robot.reliability.raise_to(n, self.name_level)
+        return g
 
-    def _arrived(self, robot: _Robot, name: str) -> bool:
-        """Whether the performer stands where module ``name``'s task is achieved: in one of its
-        arrival states and, for a module of the ball, with the ball still within
-        ``ARRIVAL_BALL_MOVED_M`` of where it lay when that arrival began (a performer that goes
-        on to move the ball dribbles: another task, and no arrival spares it the stall). Records
-        where the ball lay when an arrival begins; called once per evidence period."""
-        if robot.state[name] not in self.arrival[name]:
-            robot.arrival_ball[name] = None
+    @staticmethod
+    def _came(robot: _Robot) -> bool:
+        """Whether the performer now stands ``ARRIVAL_CAME_M`` or more from the oldest point
+        of its trail (``memory_s`` back, or where it was first seen). False without a trail."""
+        p = robot.perf_now
+        if p is None or not robot.trail:
             return False
-        if BALL not in self.objects[name] or robot.ball_now is None:
-            return True
-        start = robot.arrival_ball[name]
+        q = robot.trail[0][1]
+        return math.hypot(p[0] - q[0], p[1] - q[1]) >= ARRIVAL_CAME_M
+
+    def _arrived(self, robot: _Robot, name: str, stamp: float) -> bool:
+        """Whether the performer stands where module ``name``'s task is achieved. An arrival
+        begins in one of the module's arrival states when the performer came there
+        (:meth:`_came`: a robot found standing there, or whose estimate only jitters into the
+        state, has not arrived), and lasts while the performer is in one,
+        or stays within ``ARRIVAL_STAY_M`` of where it arrived (its estimate drifting across a
+        bin edge is not a move); for a module of the ball, only with the ball still within
+        ``ARRIVAL_BALL_MOVED_M`` of where it lay when the arrival began (a performer that goes on
+        to move the ball dribbles: another task, and no arrival spares it the stall). Called
+        once per evidence period."""
+        here, start, p = robot.state[name] in self.arrival[name], robot.arrival_from[name], robot.perf_now
         if start is None:
-            robot.arrival_ball[name] = robot.ball_now
+            if not here or not self._came(robot):
+                return False
+            start = robot.arrival_from[name] = [p, None, stamp, False]
+        elif not here and (p is None or math.hypot(p[0] - start[0][0], p[1] - start[0][1]) > ARRIVAL_STAY_M):
+            robot.arrival_from[name] = None
+            return False
+        b = robot.ball_now
+        if BALL not in self.objects[name] or b is None:
             return True
-        return math.hypot(robot.ball_now[0] - start[0], robot.ball_now[1] - start[1]) <= ARRIVAL_BALL_MOVED_M
+        if start[1] is None:
+            start[1] = b
+            return True
+        return math.hypot(b[0] - start[1][0], b[1] - start[1][1]) <= ARRIVAL_BALL_MOVED_M

@@ -145,6 +145,11 @@ class ReliabilityTracker:
     def _related(self, name: str):
         return self.names if self.related is None else self.related[name]
 
+    def raise_to(self, name: str, g: float) -> float:
+        """Raise module ``name``'s g to at least ``g`` (clipped to [0, 1]); returns its g."""
+        self.g[name] = max(self.g[name], min(1.0, max(0.0, float(g))))
+        return self.g[name]
+
     def reset(self) -> None:
         self.g = {n: self._initial for n in self.names}
         self._v = {n: None for n in self.names}

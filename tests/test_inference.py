@@ -216,22 +216,104 @@ def test_a_performer_that_moves_the_ball_on_from_its_arrival_has_not_arrived(mod
     eng = IntentionEngine(modules)
     robot = _Robot(eng)
     (at_ball,) = eng.arrival["GoToBall"]
-    robot.state["GoToBall"] = at_ball
+    robot.trail.append((0.0, (0.0, 0.5), None))  # it came from 0.7 m away
+    robot.state["GoToBall"], robot.perf_now = at_ball, (0.7, 0.5)
     robot.ball_now = (1.0, 0.5)
-    assert eng._arrived(robot, "GoToBall")  # arrived: the ball lies where it was
+    assert eng._arrived(robot, "GoToBall", 2.0)  # arrived: the ball lies where it was
     robot.ball_now = (1.0 + 0.8 * ARRIVAL_BALL_MOVED_M, 0.5)
-    assert eng._arrived(robot, "GoToBall")  # nudged on arrival: still there
+    assert eng._arrived(robot, "GoToBall", 2.3)  # nudged on arrival: still there
     robot.ball_now = (1.0 + 1.5 * ARRIVAL_BALL_MOVED_M, 0.5)
-    assert not eng._arrived(robot, "GoToBall")  # it dribbles the ball on: another task
-    robot.state["GoToBall"] = None  # leaves the arrival; a new one starts where the ball is then
-    assert not eng._arrived(robot, "GoToBall")
+    assert not eng._arrived(robot, "GoToBall", 2.6)  # it dribbles the ball on: another task
+    robot.state["GoToBall"], robot.perf_now = None, (1.5, 0.5)  # leaves; a new arrival starts where the ball is then
+    assert not eng._arrived(robot, "GoToBall", 2.9)
     robot.state["GoToBall"] = at_ball
-    assert eng._arrived(robot, "GoToBall")
+    assert eng._arrived(robot, "GoToBall", 3.2)
     # A goal's arrival knows nothing of the ball.
     (at_goal, *_) = sorted(eng.arrival["GoToYellow"])
     robot.state["GoToYellow"] = at_goal
     robot.ball_now = (9.0, 9.0)
-    assert eng._arrived(robot, "GoToYellow")
+    assert eng._arrived(robot, "GoToYellow", 3.2)
+
+
+def test_an_arrival_lasts_while_the_performer_stays_though_its_estimate_leaves_the_arrival_state(modules):
+    """A robot standing still a few metres away: its estimated state crosses the arrival bin's
+    edge and back, the robot did not move; it has arrived until it moves ARRIVAL_STAY_M away."""
+    from inference.intention import ARRIVAL_STAY_M, _Robot
+
+    eng = IntentionEngine(modules)
+    robot = _Robot(eng)
+    (at_ball,) = eng.arrival["GoToBall"]
+    robot.trail.append((0.0, (1.0, 0.0), None))
+    robot.state["GoToBall"], robot.perf_now, robot.ball_now = at_ball, (2.0, 0.0), (2.3, 0.0)
+    assert eng._arrived(robot, "GoToBall", 2.0)
+    robot.state["GoToBall"] = at_ball - 1  # the estimate drifted out of the arrival bin
+    robot.perf_now = (2.0 + 0.8 * ARRIVAL_STAY_M, 0.0)
+    assert eng._arrived(robot, "GoToBall", 2.3)
+    robot.perf_now = (2.0 + 1.5 * ARRIVAL_STAY_M, 0.0)  # it moved away: the arrival is over
+    assert not eng._arrived(robot, "GoToBall", 2.6)
+    robot.perf_now = (2.0, 0.0)  # back where it was, but not in the arrival state: not arrived
+    assert not eng._arrived(robot, "GoToBall", 2.9)
+    # A shot has no arrival of its own, held or not.
+    robot.state["ShootYellow"] = 0
+    assert not eng._arrived(robot, "ShootYellow", 2.9)
+
+
+def test_a_robot_that_did_not_come_to_an_arrival_state_has_not_arrived(modules):
+    """Found standing at the ball, or with an estimate that jitters into the arrival bin, a
+    robot has not arrived: it came ARRIVAL_CAME_M or more from the oldest point of its
+    remembered path, or not."""
+    from inference.intention import ARRIVAL_CAME_M, _Robot
+
+    eng = IntentionEngine(modules)
+    (at_ball,) = eng.arrival["GoToBall"]
+    for came, arrived in ((0.5 * ARRIVAL_CAME_M, False), (1.5 * ARRIVAL_CAME_M, True)):
+        robot = _Robot(eng)
+        robot.trail.extend([(0.0, (2.0 - came, 0.0), None), (1.0, (2.0 - came / 2, 0.1), None), (5.0, (2.0, 0.0), None)])
+        robot.state["GoToBall"], robot.perf_now = at_ball, (2.0, 0.0)
+        assert eng._arrived(robot, "GoToBall", 5.0) == arrived
+    robot = _Robot(eng)  # no path at all: not known to have come
+    robot.state["GoToBall"], robot.perf_now = at_ball, (2.0, 0.0)
+    assert not eng._arrived(robot, "GoToBall", 0.0)
+
+
+def test_an_approach_ending_in_an_arrival_names_the_go_to_and_reads_its_reward(modules):
+    """A short approach gives few rises; the arrival it ends in counts the task's reward as
+    that period's V (one more rise), and, once the performer has stood there ARRIVAL_NAME_S,
+    names the module (g raised to the name level) when rises led there. Standing at the ball
+    from the start is no arrival with rises: g stays 0."""
+    from inference.intention import ARRIVAL_NAME_S, _Robot
+
+    eng = IntentionEngine(modules)
+    assert eng.achieved == {"GoToBall": 1.0, "GoToYellow": 1.0, "GoToBlue": 1.0}
+    assert eng._period_value("GoToBall", 0.9, True) == 1.0
+    assert eng._period_value("GoToBall", 0.9, False) == 0.9
+    assert eng._period_value("ShootBlue", 0.4, True) == 0.4  # a shot's task is the ball's
+    assert eng._period_value("GoToBall", None, True) is None  # no evidence stays none
+    (at_ball,) = eng.arrival["GoToBall"]
+
+    def period(robot, t, state, v, x=2.0):
+        robot.state["GoToBall"], robot.acc["GoToBall"], robot.next_tick = state, [v, 1], t
+        robot.perf_now = (x, 0.0)
+        robot.trail.append((t, robot.perf_now, robot.ball_now))
+        return eng._tick(robot, t)["GoToBall"]
+
+    robot = _Robot(eng)
+    robot.ball_now = (2.3, 0.0)
+    dt = eng.evidence_period_s
+    g = [period(robot, k * dt, at_ball - 1, 0.6 + 0.1 * k, 1.5 + 0.2 * k) for k in range(2)]  # one rise
+    assert 0.0 < g[-1] < eng.name_level
+    g_at = period(robot, 2 * dt, at_ball, 0.8)  # arrived: the reward is one more rise
+    assert g_at == pytest.approx(g[-1] + eng.beta) and g_at < eng.name_level
+    k = 3
+    while k * dt < 2 * dt + ARRIVAL_NAME_S - 1e-9:  # standing there: held
+        assert period(robot, k * dt, at_ball, 0.7) == g_at
+        k += 1
+    assert period(robot, k * dt, at_ball, 0.7) == eng.name_level  # stopped there: named
+    # Standing at the ball from the first sight: no rise led there, nothing is named.
+    robot = _Robot(eng)
+    robot.ball_now = (2.3, 0.0)
+    assert [period(robot, k * dt, at_ball, 0.9) for k in range(5)] == [0.0] * 5
+
 
 
 def test_a_ball_hidden_behind_a_performer_stays_known_and_is_pushed_by_it(modules):
