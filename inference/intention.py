@@ -43,14 +43,17 @@ performer-coloured track id each):
    STALL costs g: while neither a module nor a part of its task (a module whose objects are
    among its own: ``related``) raised its mean V over the last ``stall_s`` (2 s) of periods with
    evidence above its mean over the ``stall_s`` before (no net progress), and the performer has
-   not arrived where the module's task is achieved (a go-to module's accepted value state is one
-   of its arrival states, :func:`arrival_states`, read from its learned transition counts, and
-   the ball, for GoToBall, still lies where it did then; a shot or pass is achieved by the ball,
-   never by where the performer stands), it loses ``stall_beta`` (0.1) a period
+   not arrived where the module's task is achieved (:meth:`IntentionEngine._arrived`: a go-to
+   module's accepted value state is one of its arrival states, :func:`arrival_states`, read
+   from its learned transition counts, the performer having come there; the arrival lasts while
+   it stays, and for GoToBall while the ball lies where it did; a shot or pass is achieved by the
+   ball, never by where the performer stands), it loses ``stall_beta`` (0.1) a period
    (:class:`inference.reliability.ReliabilityTracker`): a performer pursuing a task makes
    progress until it arrives, so a shot's g no longer keeps the rises the approach to
    the ball gave it when the performer only went to the ball (docs/method.md has the figures).
-   ``value_mode="discrete"`` is the frame-by-frame rule on the debounced value state;
+   While arrived, a go-to module's period reads its task's reward (the achieved state's value:
+   one more rise), and after ``ARRIVAL_NAME_S`` standing there, rises having led there, it is
+   named. ``value_mode="discrete"`` is the frame-by-frame rule on the debounced value state;
 4. the candidates and the intention (:mod:`inference.selector`), with a band of equal support
    ``g_band`` (0.5): inside it the module that explains more state variables wins, then the
    larger g, then the larger rise of V over the last ``rise_window`` frames (0.1 s); named only
