@@ -196,6 +196,18 @@ def arrival_states(modules, name: str, share: float = ARRIVAL_SHARE, min_visits:
     return frozenset(out)
 
 
+@dataclass
+class _Arrival:
+    """An arrival under way: where the performer arrived and where the ball lay then (None:
+    not known yet, or not a module of the ball), odometry frame, m; when it began (s); whether
+    it has named its module yet."""
+
+    at: tuple[float, float]
+    since: float
+    ball: tuple[float, float] | None = None
+    named: bool = False
+
+
 class _Robot:
     """Everything the engine keeps for one observed performer."""
 
@@ -224,10 +236,8 @@ class _Robot:
         self.ball_now: tuple[float, float] | None = None
         #: The performer (odometry frame, m) as last estimated (None: not yet).
         self.perf_now: tuple[float, float] | None = None
-        #: Each module's arrival under way: [where the performer arrived, where the ball lay
-        #: then (None: not known yet, or not a module of the ball)] (odometry frame, m), when it
-        #: began (s), whether it named its module yet; None: not arrived.
-        self.arrival_from: dict[str, list | None] = {n: None for n in engine.names}
+        #: Each module's arrival under way (None: not arrived).
+        self.arrival_from: dict[str, _Arrival | None] = {n: None for n in engine.names}
         self.last_seen = -math.inf
         self.last: IntentionEstimate | None = None
         #: Where the performer was (odometry frame, m) over the last ``BALL_MOTION_S`` s while
@@ -888,11 +898,11 @@ class IntentionEngine:
         g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived)
         for n in self.achieved:
             a = robot.arrival_from[n]
-            if arrived[n] and not a[3] and stamp - a[2] >= ARRIVAL_NAME_S - 1e-9:
+            if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9:
                 # Arrived where the task is achieved, and stopped there, after rises of V: the
                 # go-to's task is done before the observer's eyes; it is named, however short
                 # the approach was (few periods, few rises).
-                a[3] = True
+                a.named = True
                 if 0.0 < g[n] < self.name_level:
                     g[n] = robot.reliability.raise_to(n, self.name_level)
         return g
@@ -921,14 +931,14 @@ class IntentionEngine:
         if start is None:
             if not here or not self._came(robot):
                 return False
-            start = robot.arrival_from[name] = [p, None, stamp, False]
-        elif not here and (p is None or math.hypot(p[0] - start[0][0], p[1] - start[0][1]) > ARRIVAL_STAY_M):
+            start = robot.arrival_from[name] = _Arrival(p, stamp)
+        elif not here and (p is None or math.hypot(p[0] - start.at[0], p[1] - start.at[1]) > ARRIVAL_STAY_M):
             robot.arrival_from[name] = None
             return False
         b = robot.ball_now
         if BALL not in self.objects[name] or b is None:
             return True
-        if start[1] is None:
-            start[1] = b
+        if start.ball is None:
+            start.ball = b
             return True
-        return math.hypot(b[0] - start[1][0], b[1] - start[1][1]) <= ARRIVAL_BALL_MOVED_M
+        return math.hypot(b[0] - start.ball[0], b[1] - start.ball[1]) <= ARRIVAL_BALL_MOVED_M
