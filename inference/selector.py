@@ -79,12 +79,14 @@ def select_intention(g: Mapping[str, float], n_variables: Mapping[str, int],
 #: 1.5 / 0 / 2.5 / 2.0, Brier 0.430 on the tuning set (0.435 with the earlier 1 / 0.1 / 2.5 /
 #: 1.5, fitted on the engine before the stall on net progress, which left an unknown answer
 #: 0.41 confident and right 0.59 of the time on the seeds that took no part). docs/results.md
-#: has the diagram on those seeds. The small gain says the reliabilities at the end carry
-#: little more than which module was named.
-PROB_GAIN = 1.5
+#: has the diagram on those seeds. Fitted again with the arrival rules (an arrival names its
+#: go-to; the tuning set's Brier 0.278 with 1.5 / 0 / 2.5 / 2.0, answers right more often than
+#: said): over gain 1-8, bonus 1-4 and "none" bias 1-3.5 (offset 0), recomputed from each
+#: demonstration's reliabilities, the best was 3.5 / 0 / 2.5 / 2.5, Brier 0.265.
+PROB_GAIN = 3.5
 PROB_OFFSET = 0.0
 PROB_NAMED_BONUS = 2.5
-PROB_NONE_BIAS = 2.0
+PROB_NONE_BIAS = 2.5
 
 
 def intention_probabilities(g: Mapping[str, float], n_variables: Mapping[str, int], selection: Selection,
