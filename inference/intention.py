@@ -917,6 +917,23 @@ class IntentionEngine:
         q = robot.trail[0][1]
         return math.hypot(p[0] - q[0], p[1] - q[1]) >= ARRIVAL_CAME_M
 
+    def came_to_rest(self, track_id: int, rest_s: float = ARRIVAL_NAME_S) -> bool:
+        """Whether performer track ``track_id`` came (:meth:`_came`) and has stood within
+        ``ARRIVAL_STAY_M`` of where it is now for the last ``rest_s`` s of its trail (what it
+        came to is likely within its reach, ahead of it). False for an unknown track."""
+        robot = self.robots.get(track_id)
+        if robot is None or not self._came(robot):
+            return False
+        p, newest = robot.perf_now, robot.trail[-1][0]
+        for stamp, q, _ in reversed(robot.trail):
+            if q is None:
+                continue
+            if math.hypot(p[0] - q[0], p[1] - q[1]) > ARRIVAL_STAY_M:
+                return False
+            if newest - stamp >= rest_s:
+                return True
+        return False
+
     def _arrived(self, robot: _Robot, name: str, stamp: float) -> bool:
         """Whether the performer stands where module ``name``'s task is achieved. An arrival
         begins in one of the module's arrival states when the performer came there

@@ -14,7 +14,11 @@ Rules, in order:
 2. **Performer in view**: keep it there, and keep in view with it as many of the leading
    candidates' objects as fit in the field of view less ``margin_rad`` each side (the farthest
    from the performer dropped first). No turn while everything wanted is already in that window
-   (a still camera gives steadier tracks); else turn toward the window's centre.
+   (a still camera gives steadier tracks); else turn toward the window's centre. While an
+   object the modules need has never been located, the floor points 1 and 2 m ahead of the
+   performer's travel are framed too, and, once it came to rest
+   (:meth:`inference.intention.IntentionEngine.came_to_rest`), first the point
+   :data:`REACH_AHEAD_M` ahead of it.
 3. **Performer lost but remembered**: turn toward where it was last seen (its remembered bearing,
    moved by the observer's own motion).
 4. **Lost behind a nearer body**: a performer lost where a remembered body nearer to the
@@ -39,6 +43,9 @@ BODIES = ("ball", "teammate1", "teammate2")
 #: Memory keys of the bodies that may hide a performer (besides every other performer; the ball
 #: is too small to hide a robot).
 SCREENS = ("teammate1", "teammate2")
+#: A performer that came and stopped has what it came to within reach: the floor point this far
+#: (m) ahead of it (a robot's radius, a ball's, and a little) is framed first.
+REACH_AHEAD_M = 0.35
 
 
 def _wrap(a: float) -> float:
@@ -119,6 +126,8 @@ class WatchController:
             robot = engine.robots.get(est.track_id)
             if wanted - known and robot is not None:
                 ahead = self.ahead_bearings(robot.estimator)
+                if engine.came_to_rest(est.track_id):
+                    ahead = self.ahead_bearings(robot.estimator, (REACH_AHEAD_M,)) + ahead
         return self.command(engine.memory, tuple(focus), ahead).twist
 
     @staticmethod

@@ -276,6 +276,34 @@ def test_a_robot_that_did_not_come_to_an_arrival_state_has_not_arrived(modules):
     assert not eng._arrived(robot, "GoToBall", 0.0)
 
 
+def test_a_performer_has_come_to_rest_only_after_coming_and_standing(modules):
+    """came_to_rest: the performer came (ARRIVAL_CAME_M or more from the oldest point of its
+    path) and has stood within ARRIVAL_STAY_M for the last second; not while it still moves,
+    not when it never came, not for a track the engine does not know."""
+    from inference.intention import ARRIVAL_CAME_M, ARRIVAL_STAY_M, _Robot
+
+    eng = IntentionEngine(modules)
+
+    def robot_with(path):
+        r = _Robot(eng)
+        r.trail.extend((t, p, None) for t, p in path)
+        r.perf_now = path[-1][1]
+        return r
+
+    came = 2.0 * ARRIVAL_CAME_M
+    walk = [(0.1 * k, (came * k / 10.0, 0.0)) for k in range(11)]  # 1 s walk, then it stands
+    stood = walk + [(1.0 + 0.1 * k, (came, 0.3 * ARRIVAL_STAY_M * (k % 2))) for k in range(1, 13)]
+    eng.robots[1] = robot_with(stood)
+    assert eng.came_to_rest(1)
+    eng.robots[2] = robot_with(walk + [(1.5, (came, 0.0))])  # stood 0.5 s only
+    assert not eng.came_to_rest(2)
+    eng.robots[3] = robot_with([(0.1 * k, (0.3 * ARRIVAL_CAME_M, 0.0)) for k in range(30)])  # never came
+    assert not eng.came_to_rest(3)
+    eng.robots[4] = robot_with(walk + [(1.0 + 0.1 * k, (came + 0.1 * k, 0.0)) for k in range(1, 13)])
+    assert not eng.came_to_rest(4)  # still moving
+    assert not eng.came_to_rest(99)
+
+
 def test_an_approach_ending_in_an_arrival_names_the_go_to_and_reads_its_reward(modules):
     """A short approach gives few rises; the arrival it ends in counts the task's reward as
     that period's V (one more rise), and, once the performer has stood there ARRIVAL_NAME_S,

@@ -115,3 +115,43 @@ def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
     m.advance(ZERO, 0.1)
     d = w.command(m)
     assert d.twist.vx < 0.0  # straight away from the teammate
+
+
+class _Engine:
+    """What WatchController.step reads of an IntentionEngine: the modules' objects, the memory,
+    the robots' estimators, the sigma bound, and whether a track came to rest."""
+
+    def __init__(self, memory, estimator, at_rest):
+        self.objects = {"GoToBall": ("ball",)}
+        self.memory, self.max_sigma_m = memory, 0.5
+        self.robots = {1: type("R", (), {"estimator": estimator})()}
+        self._at_rest = at_rest
+
+    def came_to_rest(self, track_id):
+        return self._at_rest
+
+
+class _Estimate:
+    track_id, candidates = 1, ()
+
+
+def test_a_performer_come_to_rest_has_the_ground_within_its_reach_framed_first():
+    """The ball never seen, the performer 0.84 m away at 20 deg right, having come to rest facing
+    to the observer's right (the ground 1 and 2 m ahead of it fits no window with it): while it
+    walked the observer held still; once it came to rest, the floor point REACH_AHEAD_M ahead of
+    it fits with it, and the observer turns right to frame both."""
+    from inference.watching import REACH_AHEAD_M
+
+    b = math.radians(-20.0)
+    pos = (0.84 * math.cos(b), 0.84 * math.sin(b))
+    est = _Estimator(math.radians(-128.0), pos)
+    for at_rest in (False, True):
+        w = WatchController(HFOV)
+        twist = w.step(_Engine(_mem(performer_1=pos), est, at_rest), [_Estimate()], 1 / 30)
+        if not at_rest:
+            assert twist.wz == 0.0
+        else:
+            near = w.ahead_bearings(est, (REACH_AHEAD_M,))[0]
+            assert near < -w.hfov / 2.0 + w.margin  # outside the window until the observer turns
+            assert w.last.mode == "watch" and w.last.target == pytest.approx((b + near) / 2.0)
+            assert -w.max_turn <= twist.wz < 0.0
