@@ -898,10 +898,11 @@ class IntentionEngine:
         g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived)
         for n in self.achieved:
             a = robot.arrival_from[n]
-            if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9:
+            if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9 and self._at_rest(robot):
                 # Arrived where the task is achieved, and stopped there, after rises of V: the
                 # go-to's task is done before the observer's eyes; it is named, however short
-                # the approach was (few periods, few rises).
+                # the approach was (few periods, few rises). A robot that only passes through
+                # the arrival states (walking round its ball to push it) is not named.
                 a.named = True
                 if 0.0 < g[n] < self.name_level:
                     g[n] = robot.reliability.raise_to(n, self.name_level)
@@ -918,11 +919,17 @@ class IntentionEngine:
         return math.hypot(p[0] - q[0], p[1] - q[1]) >= ARRIVAL_CAME_M
 
     def came_to_rest(self, track_id: int, rest_s: float = ARRIVAL_NAME_S) -> bool:
-        """Whether performer track ``track_id`` came (:meth:`_came`) and has stood within
-        ``ARRIVAL_STAY_M`` of where it is now for the last ``rest_s`` s of its trail (what it
-        came to is likely within its reach, ahead of it). False for an unknown track."""
+        """Whether performer track ``track_id`` came to rest (:meth:`_at_rest`); False for an
+        unknown track."""
         robot = self.robots.get(track_id)
-        if robot is None or not self._came(robot):
+        return robot is not None and self._at_rest(robot, rest_s)
+
+    @classmethod
+    def _at_rest(cls, robot: _Robot, rest_s: float = ARRIVAL_NAME_S) -> bool:
+        """Whether the performer came (:meth:`_came`) and has stood within ``ARRIVAL_STAY_M``
+        of where it is now for the last ``rest_s`` s of its trail (what it came to is likely
+        within its reach, ahead of it; a robot walking round the ball has not come to rest)."""
+        if not cls._came(robot):
             return False
         p, newest = robot.perf_now, robot.trail[-1][0]
         for stamp, q, _ in reversed(robot.trail):

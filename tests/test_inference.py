@@ -337,6 +337,14 @@ def test_an_approach_ending_in_an_arrival_names_the_go_to_and_reads_its_reward(m
         assert period(robot, k * dt, at_ball, 0.7) == g_at
         k += 1
     assert period(robot, k * dt, at_ball, 0.7) == eng.name_level  # stopped there: named
+    # The same approach, then walking on through the arrival states (round the ball to push
+    # it) as long again: the reward is read, but it never stopped there, nothing is named.
+    robot = _Robot(eng)
+    robot.ball_now = (2.3, 0.0)
+    g = [period(robot, k * dt, at_ball - 1, 0.6 + 0.1 * k, 1.5 + 0.2 * k) for k in range(2)]
+    for k in range(2, 2 + int(round(2 * ARRIVAL_NAME_S / dt))):
+        g.append(period(robot, k * dt, at_ball, 0.8, 1.9 + 0.1 * k))
+    assert g[2] == pytest.approx(g[1] + eng.beta) and max(g) < eng.name_level
     # Standing at the ball from the first sight: no rise led there, nothing is named.
     robot = _Robot(eng)
     robot.ball_now = (2.3, 0.0)
