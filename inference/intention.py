@@ -896,9 +896,13 @@ class IntentionEngine:
         robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
         arrived = {n: self._arrived(robot, n, stamp) for n in self.names}
         g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived)
+        rest = None  # whether the performer came to rest: looked up once, when it matters
         for n in self.achieved:
             a = robot.arrival_from[n]
-            if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9 and self._at_rest(robot):
+            if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9:
+                rest = self._at_rest(robot) if rest is None else rest
+                if not rest:
+                    continue
                 # Arrived where the task is achieved, and stopped there, after rises of V: the
                 # go-to's task is done before the observer's eyes; it is named, however short
                 # the approach was (few periods, few rises). A robot that only passes through
