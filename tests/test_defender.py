@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intentbot.roles.defender import (Decision, DefenderParams, DefenderRole, Scene, approach_limit, ball_at_rest,
+from intentbot.roles.defender import (FIELD, Decision, DefenderParams, DefenderRole, Scene, approach_limit, ball_at_rest,
                                       base_twist, blocking_point, clearance, decide, drive_twist, intercept_point,
                                       keep_out, obstacles)
 from intentbot.safety import BaseArbiter, Limits
@@ -420,6 +420,35 @@ def test_a_performer_coming_at_the_defender_is_given_way():
     assert tw.vx == 0.0 and tw.vy == 0.0  # a standing performer there: it holds
 
 
+@pytest.mark.parametrize("ball", [None, (-0.25, 0.0)], ids=["open", "resting-ball-behind"])
+def test_a_performer_walking_on_at_a_holding_defender_never_touches_it_in_closed_loop(ball):
+    """Closed loop (50 ms steps, the base's 1 m/s^2): the performer walks straight at a holding
+    defender at 0.3 m/s, unaware of it; the defender knows it 0.1 s late and its speed low-passed
+    as :class:`ObjectMemory` does (0.25 s). The defender gives way and the bodies never touch
+    (centres 0.42 m apart), also with its resting ball right behind it: a ball nudged is no
+    collision, so its keep-out does not pin the defender in the performer's way."""
+    dt, lag, tau = 0.05, 0.1, 0.25
+    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.2, 0.0]
+    seen, est_v, old, closest = [], (0.0, 0.0), None, math.inf
+    for k in range(200):
+        if perf[0] > -1.5:
+            perf[0] -= 0.3 * dt
+        seen.append((k * dt, tuple(perf)))
+        pe = [p for t, p in seen if t <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0][1]
+        if old is not None:
+            raw = ((pe[0] - old[0]) / dt, (pe[1] - old[1]) / dt)
+            est_v = tuple(v + dt / tau * (r - v) for v, r in zip(est_v, raw))
+        old = pe
+        pose = (me[0], me[1], 0.0)
+        sc = Scene(pose, ball=ball, ball_vel=(0.0, 0.0) if ball else None, performer=pe, performer_vel=est_v)
+        want = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
+        for i in range(2):
+            vel[i] += max(-dt, min(dt, want[i] - vel[i]))
+            me[i] += vel[i] * dt
+        closest = min(closest, math.dist(me, perf))
+    assert closest > 2 * FIELD.robot_radius + 0.06, closest
+
+
 def test_a_rolling_ball_is_met_not_kept_out_of():
     """Beside the ball, behind the performer's reach: at rest the ball has a keep-out, so the
     blocking point is the farthest of the line (none nearer has a straight way clear of it); once the ball rolls
@@ -698,7 +727,9 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
         assert r["median_reveal_s"] is None or r["median_reveal_s"] < r["median_ball_moves_s"] + 1.0
         for m in r["strategies"].values():
             assert set(m) == {"blocks", "rate", "ci95", "median_start_s", "collisions", "collisions_by_body",
-                              "collisions_defender_moving", "touches"}
+                              "collisions_defender_moving", "touches", "outcomes"}
+            assert [o["seed"] for o in m["outcomes"]] == [0]
+            assert sum(o["blocked"] for o in m["outcomes"]) == m["blocks"]
             assert set(m["collisions_by_body"]) == {"performer", "teammate1", "teammate2"}
             assert m["collisions"] >= max(m["collisions_by_body"].values())
             assert m["collisions"] >= m["collisions_defender_moving"]

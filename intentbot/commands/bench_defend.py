@@ -27,7 +27,8 @@ performer does not know the defender is there).
 ``--rows`` and ``--strategies`` run a subset (the same seeds, so the same starts).
 
 Writes into ``--out``: ``results.json`` (rows x strategies: blocks, rate, Wilson 95 % interval,
-median start, collisions; ``touches``: every touch of every trial; per row the medians of
+median start, collisions; ``touches``: every touch of every trial; ``outcomes``: one record per
+trial (seed, blocked, reached, start_s, collisions: a trial to re-run); per row the medians of
 ``reveal_s``, when the performer's own motion tells the row apart, and ``ball_moves_s``, see
 :mod:`intentbot.experiments.defend`), ``defend.md`` (the table)
 and ``<row>.png`` (the trajectories of the performer, the ball and each strategy's defender in the
@@ -80,7 +81,11 @@ def summarise_row(name: str, truth: str, outcomes: list) -> dict:
                                                     for b in TOUCH_BODIES},
                              "collisions_defender_moving": sum(any(t["defender_moving_toward"] for t in o.touches)
                                                                for o in rs),
-                             "touches": [{"seed": o.seed, **t} for o in rs for t in o.touches]}
+                             "touches": [{"seed": o.seed, **t} for o in rs for t in o.touches],
+                             "outcomes": [{"seed": o.seed, "blocked": o.blocked, "reached": o.reached,
+                                           "start_s": None if o.start_s is None else round(o.start_s, 3),
+                                           "collisions": o.collisions}
+                                          for o in sorted(rs, key=lambda o: o.seed)]}
     def median(key: str):
         v = [getattr(o, key) for o in outcomes if getattr(o, key) is not None]
         return round(statistics.median(v), 3) if v else None

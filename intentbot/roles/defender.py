@@ -38,11 +38,12 @@ is moved to that rim; it closes on a body no faster than :func:`approach_limit` 
 before the rim), within ``slide_margin`` of the rim it only slides round, at most ``near_speed``
 faster than the body itself moves that way (a standing teammate: ``near_speed``; a performer
 running beside the defender can be overtaken, not only followed), it gives way to a body that
-comes at it (the performer does not know it is there), and inside the disc it backs out, never
-toward another body; the ball is kept out of only while it is at rest (:func:`ball_at_rest`: a
-moving ball is what the defender blocks, and meeting it is the block); a body in the straight
-way to the target is passed on its tangent, ``detour_margin`` outside the slide band, at full
-speed (:func:`detour`), not followed along its rim. A body so near that its floor
+comes at it (the performer does not know it is there: it moves off at least as fast as the body
+comes, into a resting ball's keep-out if need be, never into another body's), and inside the disc
+it backs out, never toward another body; the ball is kept out of only while it is at rest
+(:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block);
+a body in the straight way to the target is passed on its tangent, ``detour_margin`` outside the
+slide band, at full speed (:func:`detour`), not followed along its rim. A body so near that its floor
 contact is below the image is ranged by its width (:meth:`ObjectMemory.near_body_point`; when a
 side of the image cuts it too, at the range it was last measured at), and kept no farther than
 the image's bottom row allows (:meth:`ObjectMemory.cut_range`).
@@ -182,10 +183,10 @@ def _facing(scene: Scene) -> float | None:
 
 def bodies(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float, XY]]:
     """The bodies the defender keeps out of: (centre m, keep-out radius m, velocity m/s), odometry
-    frame: the performer and each known teammate, and with ``ball`` the ball (a defender on its
-    way to a blocking point must not touch it first). Velocities: the ball's and the performer's
-    as measured (capped at ``max_speed``: a jump of a track is not a body running; unknown:
-    zero), the teammates' zero."""
+    frame: with ``ball`` the ball first (a defender on its way to a blocking point must not touch
+    it first), then the performer and each known teammate. Velocities: the ball's and the
+    performer's as measured (capped at ``max_speed``: a jump of a track is not a body running;
+    unknown: zero), the teammates' zero."""
     def capped(v: XY | None) -> XY:
         if v is None:
             return 0.0, 0.0
@@ -397,7 +398,8 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     than :func:`approach_limit`, within ``slide_margin`` of a rim it slides round (head-on: on
     the left, a fixed side so it does not dither) at most ``near_speed`` plus the body's own
     speed in the direction it moves (:func:`bodies`), gives way to a body that comes at
-    it there (moves off at least as fast as it comes), and inside a disc it backs out (never
+    it there (moves off at least as fast as it comes, within ``max_speed``; a resting ball's
+    keep-out does not stop that, another body's does), and inside a disc it backs out (never
     toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
@@ -414,7 +416,9 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = ex / dw * v, ey / dw * v
     limits, near, gives = [], [], []
     backx = backy = 0.0
-    for (cx, cy), r, body_v in bodies(scene, params, ball=avoid_ball):
+    ball_first = avoid_ball and scene.ball is not None
+    for i, ((cx, cy), r, body_v) in enumerate(bodies(scene, params, ball=avoid_ball)):
+        robot = not (ball_first and i == 0)  # a robot, not the ball
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
@@ -440,8 +444,8 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
         if d < r:
             back = min(params.max_speed, params.gain * (r - d))
             backx, backy = backx - back * nx, backy - back * ny
-        limits.append((nx, ny, approach_limit(d, r, params)))
-    vx, vy = _limit_approach(vx + backx, vy + backy, limits)
+        limits.append((nx, ny, approach_limit(d, r, params), robot))
+    vx, vy = _limit_approach(vx + backx, vy + backy, [lim[:3] for lim in limits])
     v = math.hypot(vx, vy)
     cap = params.max_speed
     if v > 1e-12:
@@ -462,7 +466,9 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
             k = min(1.0, room / t) if t > 1e-12 else 0.0
             wx, wy = tx * k - coming * nx, ty * k - coming * ny
-            if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim in limits):
+            # A robot is given way to even into a resting ball's keep-out (a ball nudged is no
+            # collision); never into another robot's.
+            if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim, robot in limits if robot):
                 vx, vy = wx, wy
     wz = 0.0
     if decision.heading is not None:
