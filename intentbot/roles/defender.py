@@ -181,12 +181,13 @@ def _facing(scene: Scene) -> float | None:
     return _wrap(best)
 
 
-def bodies(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float, XY]]:
-    """The bodies the defender keeps out of: (centre m, keep-out radius m, velocity m/s), odometry
-    frame: with ``ball`` the ball first (a defender on its way to a blocking point must not touch
-    it first), then the performer and each known teammate. Velocities: the ball's and the
-    performer's as measured (capped at ``max_speed``: a jump of a track is not a body running;
-    unknown: zero), the teammates' zero."""
+def bodies(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float, XY, bool]]:
+    """The bodies the defender keeps out of: (centre m, keep-out radius m, velocity m/s, robot),
+    odometry frame: the performer and each known teammate (robots), and with ``ball`` the ball
+    (not a robot: a defender on its way to a blocking point must not touch it first, but one
+    giving way to a robot may). Velocities: the ball's and the performer's as measured (capped
+    at ``max_speed``: a jump of a track is not a body running; unknown: zero), the teammates'
+    zero."""
     def capped(v: XY | None) -> XY:
         if v is None:
             return 0.0, 0.0
@@ -195,18 +196,18 @@ def bodies(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tup
 
     out = []
     if ball and scene.ball is not None:
-        out.append((scene.ball, params.keepout_ball, capped(scene.ball_vel)))
+        out.append((scene.ball, params.keepout_ball, capped(scene.ball_vel), False))
     if scene.performer is not None:
-        out.append((scene.performer, params.keepout_performer, capped(scene.performer_vel)))
+        out.append((scene.performer, params.keepout_performer, capped(scene.performer_vel), True))
     for mate in (TEAMMATE1, TEAMMATE2):
         if mate in scene.objects:
-            out.append((scene.objects[mate], params.keepout_teammate, (0.0, 0.0)))
+            out.append((scene.objects[mate], params.keepout_teammate, (0.0, 0.0), True))
     return out
 
 
 def obstacles(scene: Scene, params: DefenderParams, ball: bool = False) -> list[tuple[XY, float]]:
     """The keep-out discs ((centre, radius) m) of :func:`bodies`."""
-    return [(c, r) for c, r, _ in bodies(scene, params, ball)]
+    return [(c, r) for c, r, _, _ in bodies(scene, params, ball)]
 
 
 def clearance(params: DefenderParams) -> float:
@@ -416,9 +417,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = ex / dw * v, ey / dw * v
     limits, near, gives = [], [], []
     backx = backy = 0.0
-    ball_first = avoid_ball and scene.ball is not None
-    for i, ((cx, cy), r, body_v) in enumerate(bodies(scene, params, ball=avoid_ball)):
-        robot = not (ball_first and i == 0)  # a robot, not the ball
+    for (cx, cy), r, body_v, robot in bodies(scene, params, ball=avoid_ball):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
