@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from intentbot.roles.defender import (FIELD, Decision, DefenderParams, DefenderRole, Scene, approach_limit, ball_at_rest,
-                                      base_twist, blocking_point, clearance, decide, drive_twist, intercept_point,
-                                      keep_out, obstacles)
+                                      base_twist, blocking_point, clearance, decide, drive_twist, field_walls,
+                                      intercept_point, keep_out, known_walls, obstacles, on_field)
 from intentbot.safety import BaseArbiter, Limits
 from robot.camera_model import project_field_points
 from robot.config import ConfigError, load_config
@@ -793,3 +793,272 @@ def test_a_body_in_the_way_is_passed_on_its_tangent_outside_its_slide_band():
     sc = Scene((0.0, 0.0, 0.0), ball=ball, performer=(5.0, 5.0))
     tw = drive_twist(sc, Decision(target, None, "test"), P)
     assert tw.vy > 0.0 and math.hypot(tw.vx, tw.vy) == pytest.approx(P.max_speed)
+
+
+# --- the field's walls ---------------------------------------------------------------------------
+
+#: The goal box walls' thickness in the simulated world (sim_backend/world.py): their faces toward
+#: the field stand this far inside the goal box's outline.
+GOAL_WALL = 0.02
+
+
+def _placed(frame, p):
+    """Field-frame point ``p`` (m) in an odometry frame whose pose in the field is ``frame``
+    (x, y m, heading rad): what the defender would know had it started there."""
+    ox, oy, th = frame
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = p[0] - ox, p[1] - oy
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _turned(frame, v):
+    """Field-frame vector ``v`` (m or m/s) in that odometry frame."""
+    c, s = math.cos(frame[2]), math.sin(frame[2])
+    return c * v[0] + s * v[1], -s * v[0] + c * v[1]
+
+
+def _sim_walls(frame=(0.0, 0.0, 0.0)):
+    """The simulated world's walls, their faces toward the field as segments (m), in the odometry
+    frame of ``frame``: the side walls, the end walls beside the mouths, each goal box's sides and
+    back (sim_backend/world.py)."""
+    hl, hw, hm, dpt = FIELD.length / 2, FIELD.width / 2, FIELD.goal_width / 2, FIELD.goal_depth
+    out = [((-hl, s * hw), (hl, s * hw)) for s in (1, -1)]
+    for sx in (1, -1):
+        for sy in (1, -1):
+            out.append(((sx * hl, sy * hm), (sx * hl, sy * hw)))
+            out.append(((sx * hl, sy * (hm - GOAL_WALL)), (sx * (hl + dpt), sy * (hm - GOAL_WALL))))
+        out.append(((sx * (hl + dpt - GOAL_WALL), hm), (sx * (hl + dpt - GOAL_WALL), -hm)))
+    return [(_placed(frame, a), _placed(frame, b)) for a, b in out]
+
+
+def _nearest(c, a, b):
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    t = max(0.0, min(1.0, ((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / (dx * dx + dy * dy)))
+    return a[0] + t * dx, a[1] + t * dy
+
+
+def _pinned_run(me, perf, perf_vel, frame=(0.0, 0.0, 0.0), seconds=8.0):
+    """Closed loop as in the test above (50 ms steps, the base's 1 m/s^2, the performer known
+    0.1 s late, its velocity low-passed over 0.25 s), in the field, field-frame positions (m) and
+    the performer's velocity (m/s), run in the odometry frame of ``frame``: the defender holds,
+    facing the performer; the performer walks on straight, unaware of it, until a wall stops it.
+    The walls stop the defender physically: in contact, its velocity into a wall is taken away
+    and it never crosses one. Both goals are known where they are. Returns the closest approach
+    of the centres and the nearest the defender's own motion brought its centre to a wall face
+    (m, before the wall stopped it)."""
+    dt, lag, tau, r = 0.05, 0.1, 0.25, FIELD.robot_radius
+    walls = _sim_walls(frame)
+    me, perf = list(_placed(frame, me)), list(_placed(frame, perf))
+    pv = _turned(frame, perf_vel)
+    goals = {n: _placed(frame, FIELD.goal_of(n)) for n in ("blue_goal", "yellow_goal")}
+    vel, seen, est_v, old = [0.0, 0.0], [], (0.0, 0.0), None
+    closest = nearest_wall = math.inf
+    for k in range(int(seconds / dt)):
+        step = (perf[0] + pv[0] * dt, perf[1] + pv[1] * dt)
+        if all(math.dist(step, _nearest(step, a, b)) >= r for a, b in walls):
+            perf[:] = step
+        seen.append((k * dt, tuple(perf)))
+        pe = [p for t, p in seen if t <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0][1]
+        if old is not None:
+            raw = ((pe[0] - old[0]) / dt, (pe[1] - old[1]) / dt)
+            est_v = tuple(v + dt / tau * (q - v) for v, q in zip(est_v, raw))
+        old = pe
+        pose = (me[0], me[1], math.atan2(pe[1] - me[1], pe[0] - me[0]))
+        sc = Scene(pose, performer=pe, performer_vel=est_v, objects=goals)
+        want = _odometry_velocity(pose, drive_twist(sc, Decision(None, pose[2], "hold"), P))
+        for i in range(2):
+            vel[i] += max(-dt, min(dt, want[i] - vel[i]))
+            me[i] += vel[i] * dt
+        for a, b in walls:
+            q = _nearest(me, a, b)
+            d = math.dist(me, q)
+            nearest_wall = min(nearest_wall, d)
+            if d < r:  # the wall stops it: back onto its face, no speed into it
+                nx, ny = (q[0] - me[0]) / d, (q[1] - me[1]) / d
+                me[0], me[1] = q[0] - nx * r, q[1] - ny * r
+                into = vel[0] * nx + vel[1] * ny
+                if into > 0.0:
+                    vel[0], vel[1] = vel[0] - into * nx, vel[1] - into * ny
+        closest = min(closest, math.dist(me, perf))
+    return closest, nearest_wall
+
+
+#: Field frame: (defender, performer, the performer's velocity): pinned against a side wall, in
+#: the blue goal's mouth beside its post, by a corner.
+PINNED = {
+    "side-wall-0.25": ((0.4, 1.75), (0.4, 0.55), (0.0, 0.3)),
+    "side-wall-0.3": ((0.4, 1.7), (0.4, 0.5), (0.0, 0.3)),
+    "side-wall-0.35": ((0.4, -1.65), (0.4, -0.45), (0.0, -0.3)),
+    "goal-mouth-by-the-left-post": ((-2.8, 0.3), (-1.6, 0.3), (-0.3, 0.0)),
+    "goal-mouth-by-the-right-post": ((-2.85, -0.3), (-1.65, -0.3), (-0.3, 0.0)),
+    "corner": ((-2.6, 1.7), (-2.6, 0.5), (0.0, 0.3)),
+}
+
+
+@pytest.mark.parametrize("case", list(PINNED))
+@pytest.mark.parametrize("frame", [(0.0, 0.0, 0.0), (1.3, -2.1, 2.4)], ids=["field-frame", "moved-frame"])
+def test_a_performer_walking_a_holding_defender_into_a_wall_never_touches_it_in_closed_loop(case, frame):
+    """Closed loop as above, with the walls: the performer walks at 0.3 m/s straight at a holding
+    defender that stands 0.25-0.35 m in front of a side wall, or in the blue goal's mouth beside
+    a post, or by a corner; the walls stop the defender physically. It slides along the wall out
+    of the performer's way (the side with more room) and the bodies never touch (centres 0.46 m
+    apart, 0.06 m to spare); its own motion never brings it into a wall. Also in an odometry
+    frame turned and moved against the field's (the walls come from where the goals are)."""
+    me, perf, pv = PINNED[case]
+    closest, nearest_wall = _pinned_run(me, perf, pv, frame)
+    assert closest > 2 * FIELD.robot_radius + 0.06, closest
+    assert nearest_wall >= FIELD.robot_radius - 1e-9, nearest_wall
+
+
+def _goals(frame=(0.0, 0.0, 0.0)):
+    """Both goals' mouth centres in the odometry frame of ``frame``."""
+    return {n: _placed(frame, FIELD.goal_of(n)) for n in ("blue_goal", "yellow_goal")}
+
+
+def _wall_model(frame=(0.0, 0.0, 0.0)):
+    """The walls as the goals' mouths place them (no wall thickness), odometry frame of ``frame``."""
+    hl, hw, hm, dpt = FIELD.length / 2, FIELD.width / 2, FIELD.goal_width / 2, FIELD.goal_depth
+    out = [((-hl, s * hw), (hl, s * hw)) for s in (1, -1)]
+    for sx in (1, -1):
+        for sy in (1, -1):
+            out += [((sx * hl, sy * hm), (sx * hl, sy * hw)), ((sx * hl, sy * hm), (sx * (hl + dpt), sy * hm))]
+        out.append(((sx * (hl + dpt), hm), (sx * (hl + dpt), -hm)))
+    return [(_placed(frame, a), _placed(frame, b)) for a, b in out]
+
+
+def test_the_walls_come_from_the_two_goals_in_any_frame():
+    """Both goals known where they are, in an odometry frame turned and moved against the field's:
+    the two side walls, the four end walls beside the mouths and each goal box's sides and back,
+    the field to the left of each; the field's centre on the field, a point beyond a side wall or
+    behind a goal box not. One goal, or two 2 m apart, or apart by more than the tolerance: none."""
+    frame = (0.7, -1.9, 2.2)
+    walls = field_walls(_goals(frame))
+    assert len(walls) == 12
+    for a, b in _wall_model(frame):
+        assert any(max(math.dist(a, p), math.dist(b, q)) < 1e-9 or max(math.dist(a, q), math.dist(b, p)) < 1e-9
+                   for p, q in walls), (a, b)
+    centre = _placed(frame, (0.0, 0.0))
+    for (ax, ay), (bx, by) in walls:
+        assert (bx - ax) * (centre[1] - ay) - (by - ay) * (centre[0] - ax) > 0  # the field to the left
+    assert on_field(centre, walls) and on_field(_placed(frame, (-3.2, 0.5)), walls)  # in the blue goal's box
+    assert not on_field(_placed(frame, (0.0, 2.1)), walls) and not on_field(_placed(frame, (3.4, 0.0)), walls)
+    assert not on_field(_placed(frame, (2.9 + 0.2, 1.0)), walls)  # behind the end wall beside the mouth
+    goals = _goals(frame)
+    assert field_walls({"blue_goal": goals["blue_goal"]}) == ()
+    assert field_walls({"yellow_goal": goals["yellow_goal"], "teammate1": (0.0, 0.0)}) == ()
+    assert field_walls({"blue_goal": (0.0, 0.0), "yellow_goal": (2.0, 0.0)}) == ()  # 2 m apart: not the two goals
+    assert len(field_walls({"blue_goal": (0.0, 0.0), "yellow_goal": (6.7, 0.0)})) == 12  # within 0.75 m of 6 m
+    assert field_walls({"blue_goal": (0.0, 0.0), "yellow_goal": (6.8, 0.0)}) == ()
+    assert field_walls({"blue_goal": (0.0, 0.0), "yellow_goal": (5.2, 0.0)}) == ()
+
+
+def test_walls_that_would_put_the_defender_off_the_field_are_not_used():
+    """The defender stands on the field: goals that place it beyond a wall (a wrong goal estimate)
+    give it no walls, and it moves as without walls."""
+    goals = _goals()
+    assert len(known_walls(Scene((0.5, 1.0, 0.0), objects=goals))) == 12
+    off = Scene((0.5, 2.2, 0.0), performer=(0.5, 1.6), performer_vel=(0.0, 0.3), objects=goals)
+    assert known_walls(off) == ()
+    alone = dataclasses.replace(off, objects={})
+    assert drive_twist(off, Decision(None, 0.0, "hold"), P) == drive_twist(alone, Decision(None, 0.0, "hold"), P)
+
+
+inner = st.tuples(st.floats(-1.9, 1.9), st.floats(-0.9, 0.9))
+
+
+@settings(max_examples=300, deadline=None)
+@given(me=inner, target=st.tuples(coord, coord), perf=st.tuples(coord, coord),
+       perf_vel=st.one_of(st.none(), st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8))),
+       mate=st.tuples(coord, coord), ball=st.tuples(coord, coord), heading=st.floats(-math.pi, math.pi))
+def test_walls_farther_than_a_metre_change_nothing(me, target, perf, perf_vel, mate, ball, heading):
+    """Both goals known, the defender more than 1.1 m from every wall: the very same twist as with
+    no goals known (the walls only limit a defender near them)."""
+    pose = (me[0], me[1], heading)
+    sc = Scene(pose, ball=ball, performer=perf, performer_vel=perf_vel, objects={"teammate1": mate, **_goals()})
+    alone = dataclasses.replace(sc, objects={"teammate1": mate})
+    for d in (Decision(target, heading, "t"), Decision(None, heading, "hold")):
+        assert drive_twist(sc, d, P) == drive_twist(alone, d, P)
+
+
+anywhere = st.tuples(st.floats(-2.95, 2.95), st.floats(-1.95, 1.95))
+
+
+@settings(max_examples=500, deadline=None)
+@given(frame=st.tuples(coord, coord, st.floats(-math.pi, math.pi)), me=anywhere, target=st.tuples(coord, coord),
+       perf=anywhere, perf_vel=st.one_of(st.none(), st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8))),
+       mate=anywhere, ball=anywhere, heading=st.floats(-math.pi, math.pi))
+def test_never_closing_on_a_wall_too_fast(frame, me, target, perf, perf_vel, mate, ball, heading):
+    """Anywhere on the field (odometry frame turned and moved against it), whatever the target and
+    wherever the performer (standing or coming), a teammate and the ball are: within max_speed,
+    it closes on no wall faster than the approach limit on its distance with ``keepout_wall`` (none
+    within the slide band) unless it gives way to a body that comes at it, and then still not
+    within ``keepout_wall`` itself; the robots' limits hold as ever."""
+    pose = (*_placed(frame, me), heading)
+    sc = Scene(pose, ball=_placed(frame, ball), performer=_placed(frame, perf),
+               performer_vel=None if perf_vel is None else _turned(frame, perf_vel),
+               objects={"teammate1": _placed(frame, mate), **_goals(frame)})
+    tw = drive_twist(sc, Decision(_placed(frame, target), heading, "t"), P)
+    assert math.hypot(tw.vx, tw.vy) <= P.max_speed + 1e-9
+    vx, vy = _odometry_velocity(pose, tw)
+    coming = perf_vel is not None and math.dist(pose[:2], sc.performer) < P.keepout_performer + P.slide_margin
+    for a, b in _wall_model(frame):
+        q = _nearest(pose[:2], a, b)
+        d = math.dist(pose[:2], q)
+        toward = (vx * (q[0] - pose[0]) + vy * (q[1] - pose[1])) / d
+        assert toward <= approach_limit(d, P.keepout_wall - P.slide_margin, P) + 1e-9, (d, toward)
+        if not coming:
+            assert toward <= approach_limit(d, P.keepout_wall, P) + 1e-9, (d, toward)
+    for (cx, cy), r in obstacles(sc, P):  # the performer and the teammate
+        d = math.hypot(cx - pose[0], cy - pose[1])
+        if d > 1e-6:
+            assert (vx * (cx - pose[0]) + vy * (cy - pose[1])) / d <= approach_limit(d, r, P) + 1e-9
+
+
+def test_driving_to_a_target_beside_a_wall_stops_short_of_it_in_closed_loop():
+    """The pure twist integrated (10 ms steps) toward a target 0.05 m from a side wall, both goals
+    known: it closes on the wall no faster than the approach limit allows, stops at the slide band
+    (keepout_wall + slide_margin from the wall) and slides along it below the target."""
+    frame = (-0.4, 0.9, -0.8)
+    goals, walls = _goals(frame), _wall_model(frame)
+    pose, target = (*_placed(frame, (0.0, 0.0)), 0.3), _placed(frame, (1.0, 1.95))
+    for _ in range(2500):
+        tw = drive_twist(Scene(pose, objects=goals), Decision(target, 0.3, "t"), P)
+        vx, vy = _odometry_velocity(pose, tw)
+        for a, b in walls:
+            q = _nearest(pose[:2], a, b)
+            d = math.dist(pose[:2], q)
+            assert (vx * (q[0] - pose[0]) + vy * (q[1] - pose[1])) / d <= approach_limit(d, P.keepout_wall, P) + 1e-9
+        pose = (pose[0] + vx * 0.01, pose[1] + vy * 0.01, pose[2] + tw.wz * 0.01)
+    x, y = _turned((0.0, 0.0, -frame[2]), (pose[0], pose[1]))  # back in the field frame
+    x, y = x + frame[0], y + frame[1]
+    assert FIELD.width / 2 - y == pytest.approx(P.keepout_wall + P.slide_margin, abs=0.01)
+    assert abs(x - 1.0) < 0.1
+
+
+def test_a_target_is_kept_off_the_walls():
+    """A reactive intercept point on the path of a ball rolling along a side wall lies no nearer to
+    the wall than its keep-out and the clearance the drive needs to reach it."""
+    sc = Scene((1.0, 1.0, 0.0), ball=(0.0, 1.85), ball_vel=(0.5, 0.0), performer=(-1.0, 1.0), objects=_goals())
+    d = decide("reactive", None, sc, P)
+    assert FIELD.width / 2 - d.target_xy[1] >= P.keepout_wall + clearance(P) - 1e-9
+    assert d.target_xy[0] > 0.0
+
+
+def test_a_performer_coming_at_a_defender_by_a_wall_is_given_way_along_the_wall():
+    """The defender 0.3 m in front of a side wall, the performer coming straight at it and the
+    wall at 0.3 m/s: it moves along the wall at least as fast, never toward the performer, and
+    closer to the wall only as the slide band allows one giving way (braking down to
+    ``keepout_wall``); to the side away from the performer's offset, to the side with room by a
+    corner, and not into a teammate that stands on one side."""
+    def vel(me, perf, objects=()):
+        sc = Scene((*me, 0.0), performer=perf, performer_vel=(0.0, 0.3), objects={**_goals(), **dict(objects)})
+        return _odometry_velocity(sc.pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
+
+    vx, vy = vel((0.4, 1.7), (0.4, 1.1))
+    assert abs(vx) >= 0.3 - 1e-9 and math.hypot(vx, vy) <= P.max_speed + 1e-9
+    assert vy <= approach_limit(0.3, P.keepout_wall - P.slide_margin, P) + 1e-9  # 0.1 m/s, 0.05 m from the keep-out
+    assert vel((0.4, 1.7), (0.45, 1.1))[0] <= -0.3 + 1e-9  # the performer a little to the right: to the left
+    assert vel((0.4, 1.7), (0.35, 1.1))[0] >= 0.3 - 1e-9  # and the other way
+    assert vel((-2.6, 1.7), (-2.6, 1.1))[0] >= 0.3 - 1e-9  # by the corner: to the side with room
+    assert vel((0.4, 1.7), (0.4, 1.1), {"teammate1": (0.95, 1.75)})[0] <= -0.3 + 1e-9  # a teammate on the right
+    assert vel((0.4, 1.7), (0.4, 1.1), {"teammate1": (-0.15, 1.75)})[0] >= 0.3 - 1e-9  # on the left
