@@ -159,17 +159,6 @@ ARRIVAL_SHARE = 0.05
 ARRIVAL_MIN_VISITS = 20
 #: Reward events achieved by where the performer itself stands (the go-to modules).
 SELF_ARRIVALS = ("ball_reached", "at_goal")
-#: The reward events whose arrival ends the progress of the module reaching it, while the
-#: performer stays there (:class:`inference.reliability.ReliabilityTracker`,
-#: ``arrival_ends_progress``): at the ball, what a shot or a pass does next is the performer's
-#: own (it pushes the ball), so one that stands at its ball makes no more progress on them, and
-#: they stall. At a goal, a performer that brought its ball there has done its part of a shot
-#: (the rest is the ball's), and the go-to-goal's last rise keeps counting for the shot.
-#: Measured on the tuning families (geometric, seeds 1 + 2, 20 a family), with the ball's late
-#: evidence (``replay_ball``) in each: 275 of 320 right when no arrival ends its progress, 277
-#: when every one does (the go-to-goal families up 4, shots that never scored and whose
-#: performer stood at the goal down 7), 281 with the ball's only (274 before either).
-ARRIVAL_ENDS_PROGRESS = ("ball_reached",)
 #: A performer at the ball's arrival states that has moved the ball this far (m) from where it
 #: lay when the performer arrived is no longer standing at an achieved "go to the ball": it
 #: dribbles, which is another task.
@@ -227,8 +216,7 @@ class _Robot:
                                                 heading_mode=engine.heading_mode)
         self.reliability = ReliabilityTracker(engine.names, engine.beta, eps=engine.eps, hysteresis=engine.hysteresis,
                                               stall_after=engine.stall_after, stall_beta=engine.stall_beta,
-                                              related=engine.related,
-                                              arrival_ends_progress=engine.arrival_ends_progress)
+                                              related=engine.related)
         self.v_now: dict[str, float | None] = {n: None for n in engine.names}
         self.acc: dict[str, list] = {n: [0.0, 0] for n in engine.names}  # V sum, frames with evidence
         self.next_tick: float | None = None
@@ -246,9 +234,6 @@ class _Robot:
         self.ball_held: tuple[float, float] | None = None
         #: The ball (odometry frame, m) in this frame, when known (None: not).
         self.ball_now: tuple[float, float] | None = None
-        #: (stamp s, point odometry frame m) of the first frame in which the ball was known for
-        #: this performer (None: not yet): where a late evidence puts the ball before then.
-        self.ball_first: tuple[float, tuple[float, float]] | None = None
         #: The performer (odometry frame, m) as last estimated (None: not yet).
         self.perf_now: tuple[float, float] | None = None
         #: Each module's arrival under way (None: not arrived).
@@ -365,8 +350,7 @@ class IntentionEngine:
                  dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
                  name_level: float | None = None, stall_s: float = 2.0, stall_beta: float = 0.1,
-                 heading_mode: str = "module", replay: bool = True, landmark_memory_s: float | None = None,
-                 replay_ball: bool = True):
+                 heading_mode: str = "module", replay: bool = True, landmark_memory_s: float | None = None):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -382,9 +366,6 @@ class IntentionEngine:
         self.heading_mode = heading_mode
         #: Late evidence (module heading, interp mode): see :meth:`_replay`.
         self.replay = bool(replay) and heading_mode == "module" and value_mode == "interp"
-        #: Late evidence puts the ball, before it was first located, where it was found (a
-        #: rigid ball lies where it is until a robot moves it); False: such frames are skipped.
-        self.replay_ball = bool(replay_ball)
         self._pose = ZERO  # the observer in the frame it started in (its odometry), see _odom
         self._pose_inverse = (ZERO, ZERO)  # (pose, its inverse): see _odom
         self._scratch = PerformerViewEstimator(mount, intr, field, heading_mode="module")
@@ -392,9 +373,6 @@ class IntentionEngine:
         self.modules = modules
         self.names = tuple(modules.names)
         self.specs = {s.name: s for s in modules.specs}
-        #: The go-to modules whose arrival ends their progress (:data:`ARRIVAL_ENDS_PROGRESS`).
-        self.arrival_ends_progress = tuple(n for n in self.names
-                                           if self.specs[n].reward.get("event") in ARRIVAL_ENDS_PROGRESS)
         self.n_variables = {n: len(self.specs[n].variables) for n in self.names}
         # V of a value state the module never visited in learning is unknown, not 0: None there
         # (no evidence), else an estimate landing in such a state would read as a sudden fall.
@@ -777,8 +755,6 @@ class IntentionEngine:
         e = self.memory.get(f"{PERFORMER}:{perf.track_id}")
         ball = points.get(BALL)
         robot.ball_now = None if ball is None else self._odom(ball)
-        if robot.ball_first is None and robot.ball_now is not None:
-            robot.ball_first = (frame.stamp, robot.ball_now)
         if perf.track_id in self._whole and e is not None:
             pp = (e.x, e.y)
             robot.perf_now = self._odom(pp)
@@ -855,9 +831,7 @@ class IntentionEngine:
         gets them now; the performer's remembered path since ``since`` (its trail, within
         ``memory_s``) is weighed for it as it would have been, period by period, before this
         frame's evidence. The objects that stand still (goals, teammates) are where the observer
-        has them now; the ball where it was then, and before it was first located (with
-        ``replay_ball``) where it was found: a rigid ball lies where it is until a robot moves
-        it (other entries without it are skipped). This is the
+        has them now; the ball where it was then (entries without it are skipped). This is the
         observer's memory of the performer's own motion, not a world model: positions in its
         odometry frame, from its own sightings."""
         spec_objects = self.object_order[name]
@@ -866,15 +840,12 @@ class IntentionEngine:
         period = self.evidence_period_s
         interp, spec, arrival = self.interpolators[name], self.specs[name], self.arrival[name]
         tracker = robot.reliability
-        first = robot.ball_first if self.replay_ball else None
         bucket, acc, last_state, t0 = None, [], None, None
         for stamp, perf, ball in robot.trail:
             if not (lo < stamp < until):
                 continue
             pts = dict(static)
             if BALL in spec_objects:
-                if ball is None and first is not None and stamp < first[0]:
-                    ball = first[1]  # before the ball was first located it lay where it was found
                 if ball is None:
                     continue
                 pts[BALL] = ball

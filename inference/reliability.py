@@ -79,18 +79,11 @@ class ReliabilityTracker:
     simplest case). Progress on a part of the task counts for the whole: a learned dribble
     toward a goal holds the shot's V nearly flat for seconds (a coarse table) while the
     go-to-goal's V rises, and the shot must not lose its g for it. 0 (the default) turns it
-    off: the paper's rule.
-
-    ``arrival_ends_progress``: the modules whose arrival, while the performer stays arrived,
-    ends their progress: their window goes on (their V stands at the task's value), so it shows
-    no progress once it has passed, and the modules they are a part of stall again. For the
-    others the window stands where the arrival left it while the performer stays (its last rise
-    keeps counting as progress for the modules it is a part of)."""
+    off: the paper's rule."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
                  eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
-                 stall_after: int = 0, stall_beta: float = 0.0, related: Mapping[str, Iterable[str]] | None = None,
-                 arrival_ends_progress: Iterable[str] = ()):
+                 stall_after: int = 0, stall_beta: float = 0.0, related: Mapping[str, Iterable[str]] | None = None):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be within [0, 1], got {beta!r}")
         self.names = tuple(names)
@@ -114,9 +107,6 @@ class ReliabilityTracker:
         self._progress: dict[str, bool] = {n: False for n in self.names}
         self.related = {n: tuple(related[n]) for n in self.names} if related is not None else None
         self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
-        self.arrival_ends_progress = frozenset(arrival_ends_progress)
-        if not self.arrival_ends_progress <= set(self.names):
-            raise ValueError(f"arrival_ends_progress names unknown modules: {sorted(self.arrival_ends_progress - set(self.names))}")
 
     def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
         for name in self.names:
@@ -129,16 +119,15 @@ class ReliabilityTracker:
         if v is not None and not math.isfinite(v):
             v = None
         prev = self._v[name]
-        # Arrived then and now: the task is achieved; V moving between the states where it is
-        # achieved (a learned table's few-percent steps there) is neither a rise nor a fall of g.
-        stays = here and self._at[name] and v is not None
-        if stays and name not in self.arrival_ends_progress:
-            return self.g[name]  # its window of progress stands where the arrival left it
-        if not stays:
-            self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
-            changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
-            if v is not None and (not self.hysteresis or prev is None or changed):
-                self._v[name], self._at[name] = v, here
+        if here and self._at[name] and v is not None:
+            # Arrived then and now: the task is achieved; V moving between the states where
+            # it is achieved (a learned table's few-percent steps there) is neither progress
+            # nor regress.
+            return self.g[name]
+        self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
+        changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
+        if v is not None and (not self.hysteresis or prev is None or changed):
+            self._v[name], self._at[name] = v, here
         if self.stall_after and v is not None:
             k, r = self.stall_after, self._recent[name]
             r.append(v)

@@ -113,23 +113,10 @@ class WorldLayout:
     teammate2: tuple[float, float] = (-1.0, -1.4)
 
 
-def _segment_share(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
-    """Where on the segment ``a`` - ``b`` the point nearest to ``c`` lies: 0 at ``a``, 1 at ``b``."""
-    ax, ay = a
-    dx, dy = b[0] - ax, b[1] - ay
-    n2 = dx * dx + dy * dy
-    return 0.0 if n2 < 1e-12 else max(0.0, min(1.0, ((c[0] - ax) * dx + (c[1] - ay) * dy) / n2))
-
-
 def segment_distance(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
     """Distance (m) from point ``c`` to the segment ``a`` - ``b`` (any one planar frame)."""
     ax, ay = a
     dx, dy = b[0] - ax, b[1] - ay
-    t = _segment_share(c, a, b)
+    n2 = dx * dx + dy * dy
+    t = 0.0 if n2 < 1e-12 else max(0.0, min(1.0, ((c[0] - ax) * dx + (c[1] - ay) * dy) / n2))
     return math.hypot(c[0] - ax - t * dx, c[1] - ay - t * dy)
-
-
-def nearest_on_segment(c: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
-    """The point (m) of the segment ``a`` - ``b`` nearest to ``c`` (any one planar frame)."""
-    t = _segment_share(c, a, b)
-    return a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])

@@ -247,29 +247,3 @@ def test_no_stall_while_a_part_of_the_task_makes_progress():
     for k in range(12):
         u.update({"S": 0.5 + 0.05 * k, "G": 0.5})
     assert u.g["S"] == 1.0 and u.g["G"] < g_g
-
-
-def test_an_arrival_at_the_ball_ends_its_progress_an_arrival_at_a_goal_keeps_it():
-    # A go-to module (B) arrives and the performer stays there: B's g is kept (its task is
-    # done). An arrival that ends its progress (at the ball: a shot's next step is the
-    # performer's own push) shows none once the window has passed, so a shot (S, of which B is a
-    # part) whose V stands still loses its g; an arrival that does not (at a goal: a performer
-    # that brought its ball there has done its part of the shot) keeps counting its last rise.
-    def run(ends):
-        t = ReliabilityTracker(["S", "B"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
-                               related={"S": ("S", "B"), "B": ("B",)}, arrival_ends_progress=ends)
-        for k in range(5):  # the approach: both rise
-            t.update({"S": 0.1 * k, "B": 0.15 * k}, {"S": False, "B": False})
-        t.update({"S": 0.45, "B": 1.0}, {"S": False, "B": True})  # arriving is a rise
-        g0 = dict(t.g)
-        assert g0["S"] > 0.3 and g0["B"] > 0.3
-        for _ in range(12):  # standing there
-            t.update({"S": 0.45, "B": 1.0}, {"S": False, "B": True})
-        assert t.g["B"] == pytest.approx(g0["B"])  # arrived: kept either way
-        return t.g["S"], g0["S"]
-
-    s_end, _ = run({"B"})
-    s_keep, s0 = run(())
-    assert s_end == 0.0 and s_keep == pytest.approx(s0)
-    with pytest.raises(ValueError, match="unknown"):
-        ReliabilityTracker(["S"], arrival_ends_progress=("X",))

@@ -48,21 +48,6 @@ contact is below the image is ranged by its width (:meth:`ObjectMemory.near_body
 side of the image cuts it too, at the range it was last measured at), and kept no farther than
 the image's bottom row allows (:meth:`ObjectMemory.cut_range`).
 
-The walls (:func:`field_walls`): the field's side walls, the end walls beside the goal mouths and
-each goal box's sides and back, placed where the two goals say they are (each goal's point taken
-for its mouth's centre), once both goals are known and about the field's length apart
-(:data:`GOAL_PAIR_TOLERANCE`), and only while they put the defender itself on the field
-(:func:`known_walls`); otherwise it knows none and moves as without them. They are hard limits
-like a robot's keep-out, ``keepout_wall`` out from a wall's face: a target is kept that and the
-clearance off them; it closes on a wall no faster than :func:`approach_limit` allows on its
-distance to the wall (none within the slide band), backs out from inside the keep-out, and never
-gives way into a wall: a give-way keeps what slides along the wall and may use the slide band,
-braking, down to the keep-out; where the wall takes the retreat (a body coming straight at the
-wall, the defender in a corner or a goal's mouth) it slides along the wall at the body's speed,
-at least ``near_speed``, to the side where the body, walking on, passes it the farthest (the
-side with room, away from the way the body comes; on a tie the left one, facing the wall), never
-into another robot's keep-out.
-
 When the performer is lost (not seen for ``lost_after_s``) the role holds position and searches:
 it turns toward the performer's last position, then sweeps. The daemon's arbiter still stops the
 base when the intentions go stale (:func:`base_twist`).
@@ -74,8 +59,7 @@ import threading
 from dataclasses import dataclass, field
 
 from robot.config import DefenderSection
-from robot.field import (BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, nearest_on_segment,
-                         segment_distance)
+from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, segment_distance
 from robot.kinematics import Twist
 from inference.estimation import cut_by_side, observer_point
 
@@ -98,13 +82,6 @@ MOVERS = (BALL, PERFORMER)
 CUT_KEEP = 0.8
 
 XY = tuple[float, float]
-#: A wall's face toward the field as a segment (its two ends, m, odometry frame).
-Wall = tuple[XY, XY]
-#: The two goals place the field's walls only while their distance apart is within this of the
-#: field's length (m): seen from over the field their points lie 0.37 m nearer to 0.52 m farther
-#: apart, a goal whose lower edge a teammate hides 1.25 m farther (docs/results.md, "The field's
-#: walls"); a pair off by more must not place walls inside the field.
-GOAL_PAIR_TOLERANCE = 0.75
 #: The config section's defaults (the fields a robot's config sets).
 _CONFIG = DefenderSection()
 
@@ -128,7 +105,6 @@ class DefenderParams:
     keepout_performer: float = _CONFIG.keepout_performer  # m
     keepout_teammate: float = _CONFIG.keepout_teammate  # m
     keepout_ball: float = 0.42  # m, except for the reactive strategy, which goes for the ball
-    keepout_wall: float = FIELD.robot_radius + 0.05  # m, centre to a wall's face
     slide_margin: float = 0.15  # m: within this of a keep-out rim it only slides round
     detour_margin: float = 0.1  # m: a body in the way is passed this far outside its slide band
     brake_gain: float = 2.0  # (m/s) per m: closing speed on a body beyond the slide margin
@@ -241,83 +217,6 @@ def clearance(params: DefenderParams) -> float:
     return params.slide_margin + params.arrive_tol
 
 
-def field_walls(objects: dict[str, XY], field: FieldSpec = FIELD, tolerance: float = GOAL_PAIR_TOLERANCE) -> tuple[Wall, ...]:
-    """The field's walls (:data:`Wall`, their faces toward the field, m) in the frame of
-    ``objects`` (the odometry frame), placed where the two goals say they are: each goal's point
-    is taken for the centre of its mouth (the defender's goal point is the floor under its box's
-    lowest image row, its radius 0: the mouth's edge, the box's nearest part; see
-    docs/results.md for how far it strays), the long axis runs from the blue goal to the yellow
-    one, the side walls lie ``width``/2 to each side of that axis between the two mouths, each
-    goal's end wall leaves its mouth (``goal_width``) open, and its box reaches ``goal_depth``
-    behind the mouth. Each end is placed at its own goal (the nearer goal is the better seen; an
-    error of the far one moves only the far end). None unless both goals are known and their
-    distance apart is within ``tolerance`` of ``length``. In order round the field,
-    counter-clockwise: the field lies to the left of each segment."""
-    blue, yellow = objects.get(BLUE_GOAL), objects.get(YELLOW_GOAL)
-    if blue is None or yellow is None:
-        return ()
-    n = math.hypot(yellow[0] - blue[0], yellow[1] - blue[1])
-    if not abs(n - field.length) <= tolerance:
-        return ()
-    ux, uy = (yellow[0] - blue[0]) / n, (yellow[1] - blue[1]) / n  # along the field, blue -> yellow
-    lx, ly = -uy, ux  # across it, to the left looking toward yellow
-
-    def at(goal: XY, along: float, across: float) -> XY:
-        return goal[0] + along * ux + across * lx, goal[1] + along * uy + across * ly
-
-    hw, hm, d = field.width / 2.0, field.goal_width / 2.0, field.goal_depth
-    outline = [at(blue, 0.0, -hw), at(yellow, 0.0, -hw), at(yellow, 0.0, -hm), at(yellow, d, -hm),
-               at(yellow, d, hm), at(yellow, 0.0, hm), at(yellow, 0.0, hw), at(blue, 0.0, hw),
-               at(blue, 0.0, hm), at(blue, -d, hm), at(blue, -d, -hm), at(blue, 0.0, -hm)]
-    return tuple((outline[i], outline[(i + 1) % len(outline)]) for i in range(len(outline)))
-
-
-def on_field(p: XY, walls: tuple[Wall, ...]) -> bool:
-    """Whether point ``p`` (m) lies inside the closed outline the ``walls`` make (its goal boxes
-    included); False without walls."""
-    inside = False
-    for (ax, ay), (bx, by) in walls:
-        if (ay > p[1]) != (by > p[1]) and p[0] < ax + (p[1] - ay) * (bx - ax) / (by - ay):
-            inside = not inside
-    return inside
-
-
-def known_walls(scene: Scene, field: FieldSpec = FIELD) -> tuple[Wall, ...]:
-    """The walls the defender keeps off (odometry frame): :func:`field_walls` of the goals it
-    knows, and none while its own position lies outside them (the robot stands on the field: a
-    wall model that puts it outside is wrong, and would hold it against the wall it cannot see)."""
-    walls = field_walls(scene.objects, field)
-    return walls if walls and on_field(scene.pose[:2], walls) else ()
-
-
-def keep_off_walls(target: XY, walls: tuple[Wall, ...], margin: float) -> XY:
-    """``target`` (m) moved straight off every wall it lies nearer to than ``margin`` (m), onto
-    that distance (a few passes, for a corner)."""
-    x, y = target
-    for _ in range(3):
-        moved = False
-        for a, b in walls:
-            nx, ny, d = _toward_wall((x, y), a, b)
-            if d < margin:
-                x, y, moved = x - nx * (margin - d), y - ny * (margin - d), True
-        if not moved:
-            break
-    return x, y
-
-
-def _toward_wall(p: XY, a: XY, b: XY) -> tuple[float, float, float]:
-    """The unit vector from ``p`` toward the nearest point of the wall ``a`` - ``b``, and the
-    distance (m). On the wall's line: toward the outside (the field lies to the left of a - b)."""
-    qx, qy = nearest_on_segment(p, a, b)
-    ox, oy = qx - p[0], qy - p[1]
-    d = math.hypot(ox, oy)
-    if d > 1e-9:
-        return ox / d, oy / d, d
-    ex, ey = b[0] - a[0], b[1] - a[1]
-    e = math.hypot(ex, ey) or 1.0
-    return ey / e, -ex / e, d
-
-
 def keep_out(target: XY, discs: list[tuple[XY, float]], margin: float = 0.0) -> XY:
     """``target`` moved radially onto the rim of every disc (a keep-out disc grown by ``margin``,
     m) it lies inside."""
@@ -400,7 +299,7 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         if speed < params.ball_moving:
             return Decision(None, heading, "reactive: ball at rest, watching")
         p = intercept_point(me, scene.ball, scene.ball_vel, params.max_speed, params.intercept_horizon_s)
-        return Decision(_clear_target(p, scene, params, ball=False), heading,
+        return Decision(keep_out(p, obstacles(scene, params), clearance(params)), heading,
                         f"reactive: intercept the ball moving at {speed:.2f} m/s")
     if strategy not in ("intention", "oracle"):
         raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
@@ -428,14 +327,7 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
     p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05), params.max_speed,
                        speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
-    return Decision(_clear_target(p, scene, params, ball=rest), heading, reason)
-
-
-def _clear_target(p: XY, scene: Scene, params: DefenderParams, ball: bool) -> XY:
-    """A target ``p`` (m) moved off the known walls and then out of every keep-out disc (the
-    ball's with ``ball``), each grown by :func:`clearance`: the bodies last, as they matter most."""
-    p = keep_off_walls(p, known_walls(scene), params.keepout_wall + clearance(params))
-    return keep_out(p, obstacles(scene, params, ball=ball), clearance(params))
+    return Decision(keep_out(p, obstacles(scene, params, ball=rest), clearance(params)), heading, reason)
 
 
 def ball_at_rest(scene: Scene, params: DefenderParams) -> bool:
@@ -499,80 +391,6 @@ def _limit_approach(vx: float, vy: float, limits: list[tuple[float, float, float
     return vx * k, vy * k
 
 
-def _wall_limits(p: XY, walls: tuple[Wall, ...], params: DefenderParams,
-                 giving: bool = False) -> list[tuple[float, float, float, float]]:
-    """For each wall, seen from ``p`` (m): the unit vector toward its nearest point, its distance
-    (m) and the fastest the defender may close on it (m/s): :func:`approach_limit` on that
-    distance, the wall taken for a body whose keep-out reaches ``keepout_wall`` out from it (so
-    not at all within ``slide_margin`` of that). ``giving`` way to a body that comes at it, the
-    slide band is room to use: it closes on the wall ever more slowly down to ``keepout_wall``
-    itself (the limit of a keep-out one slide margin smaller), never nearer."""
-    r = params.keepout_wall - params.slide_margin if giving else params.keepout_wall
-    out = []
-    for a, b in walls:
-        nx, ny, d = _toward_wall(p, a, b)
-        out.append((nx, ny, d, approach_limit(d, r, params)))
-    return out
-
-
-def _pass_distance(me: XY, vel: XY, body: XY, body_v: XY, walls: tuple[Wall, ...], others: list[tuple[XY, float]],
-                   params: DefenderParams, horizon_s: float = 2.0, dt: float = 0.1) -> float:
-    """How near (m, centre to centre) a body at ``body`` walking on straight at ``body_v`` (m/s)
-    comes within ``horizon_s`` (s) to a defender at ``me`` that keeps to ``vel`` (m/s) less what
-    the walls' and the other robots' approach limits take away on its way (``others``: their
-    keep-out discs, centre and radius m): a sketch of the next seconds, to choose a side."""
-    reach = params.max_speed * horizon_s + params.keepout_wall + params.slide_margin
-    walls = tuple(w for w, (_, _, d, _) in zip(walls, _wall_limits(me, walls, params)) if d < reach)
-    px, py = me
-    closest = math.hypot(body[0] - px, body[1] - py)
-    for k in range(1, int(round(horizon_s / dt)) + 1):
-        lims = [(nx, ny, lim) for nx, ny, _, lim in _wall_limits((px, py), walls, params, giving=True)]
-        for (cx, cy), r in others:
-            ox, oy = cx - px, cy - py
-            d = math.hypot(ox, oy)
-            if d > 1e-6:
-                lims.append((ox / d, oy / d, approach_limit(d, r, params)))
-        sx, sy = _limit_approach(vel[0], vel[1], lims)
-        px, py = px + sx * dt, py + sy * dt
-        closest = min(closest, math.hypot(body[0] + body_v[0] * k * dt - px, body[1] + body_v[1] * k * dt - py))
-    return closest
-
-
-def _give_way_by_walls(me: XY, give: XY, toward: tuple[float, float, float], body: XY, body_v: XY,
-                       walls: tuple[Wall, ...], wall_limits: list[tuple[float, float, float]],
-                       robot_limits: list[tuple[float, float, float]], others: list[tuple[XY, float]],
-                       params: DefenderParams) -> XY:
-    """The give-way ``give`` (m/s) from ``body`` (``toward``: the unit vector to it and the speed
-    at which it comes, m/s) where walls stand: only its parts into a wall are taken away. When a
-    wall then takes the retreat (less than the body's speed is left away from it: it comes
-    straight at the wall, or the defender stands in a corner or a goal's mouth), the defender
-    slides along that wall instead, at the body's speed and at least ``near_speed`` (within
-    ``max_speed``), keeping what the wall leaves of the retreat, to the side where the body,
-    walking on as it does, passes it the farthest (:func:`_pass_distance`: the side with the
-    room, away from the way the body comes; on a tie the left one, facing the wall), among the
-    sides no robot's limit forbids (``robot_limits``: (unit vector, limit m/s)). With no side
-    left: the give-way less its parts into the walls."""
-    nx, ny, coming = toward
-    wx, wy = _limit_approach(give[0], give[1], wall_limits)
-    if -(wx * nx + wy * ny) >= coming - 1e-9:
-        return wx, wy
-    speed = min(params.max_speed, max(coming, params.near_speed))
-    best, best_pass = (wx, wy), -math.inf
-    for lx, ly, lim in wall_limits:
-        if give[0] * lx + give[1] * ly <= lim + 1e-12:
-            continue  # not a wall in the way
-        normal = wx * lx + wy * ly
-        along = min(speed, math.sqrt(max(params.max_speed ** 2 - normal ** 2, 0.0)))
-        for side in (1.0, -1.0):
-            cx, cy = _limit_approach(normal * lx - side * along * ly, normal * ly + side * along * lx, wall_limits)
-            if any(cx * rx + cy * ry > rl + 1e-12 for rx, ry, rl in robot_limits):
-                continue
-            passes = _pass_distance(me, (cx, cy), body, body_v, walls, others, params)
-            if passes > best_pass + 1e-6:
-                best, best_pass = (cx, cy), passes
-    return best
-
-
 def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_ball: bool = True) -> Twist:
     """The robot-frame twist (m/s, rad/s) that carries out ``decision``, yawing to face
     ``decision.heading`` at most ``max_turn``. Translation: toward the target at most
@@ -583,11 +401,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     speed in the direction it moves (:func:`bodies`), gives way to a body that comes at
     it there (moves off at least as fast as it comes, within ``max_speed``; a resting ball's
     keep-out does not stop that, another body's does), and inside a disc it backs out (never
-    toward another body). The known walls (:func:`known_walls`) limit it as a robot's keep-out
-    ``keepout_wall`` out from their faces (:func:`_wall_limits`): never closer too fast, backed out
-    of, never given way into; where a wall takes a give-way's retreat it slides along the wall
-    (:func:`_give_way_by_walls`). Without walls, or more than ``max_speed / brake_gain`` beyond a
-    wall's slide band, the twist is the one it would be without them."""
+    toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
@@ -603,8 +417,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = ex / dw * v, ey / dw * v
     limits, near, gives = [], [], []
     backx = backy = 0.0
-    around = bodies(scene, params, ball=avoid_ball)
-    for i, ((cx, cy), r, body_v, robot) in enumerate(around):
+    for (cx, cy), r, body_v, robot in bodies(scene, params, ball=avoid_ball):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
         if d < 1e-6:
@@ -620,7 +433,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                     vx, vy = -ny * speed, nx * speed
             coming = min(params.max_speed, -(body_v[0] * nx + body_v[1] * ny))  # its own speed toward the defender
             if coming > 0.0:
-                gives.append((nx, ny, coming, i))
+                gives.append((nx, ny, coming))
                 away = -(vx * nx + vy * ny)
                 if coming > away:
                     # Give way: a body that comes at the defender (the performer does not know
@@ -631,16 +444,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             back = min(params.max_speed, params.gain * (r - d))
             backx, backy = backx - back * nx, backy - back * ny
         limits.append((nx, ny, approach_limit(d, r, params), robot))
-    # The walls: hard limits as a body's keep-out (it closes on a wall no faster than the approach
-    # limit allows, not at all within the slide band), backed out of, never given way into.
-    walls = known_walls(scene)
-    wall_limits = []
-    for nx, ny, d, lim in _wall_limits((x, y), walls, params):
-        if d < params.keepout_wall:
-            back = min(params.max_speed, params.gain * (params.keepout_wall - d))
-            backx, backy = backx - back * nx, backy - back * ny
-        wall_limits.append((nx, ny, lim))
-    vx, vy = _limit_approach(vx + backx, vy + backy, [lim[:3] for lim in limits] + wall_limits)
+    vx, vy = _limit_approach(vx + backx, vy + backy, [lim[:3] for lim in limits])
     v = math.hypot(vx, vy)
     cap = params.max_speed
     if v > 1e-12:
@@ -651,7 +455,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             cap = min(cap, params.near_speed + max(0.0, (bvx * vx + bvy * vy) / v))
     if v > cap:
         vx, vy = vx / v * cap, vy / v * cap
-    for nx, ny, coming, i in gives:
+    for nx, ny, coming in gives:
         # The speed limits above scale the whole velocity; giving way keeps its share: the part
         # along the rim is what gives (within max_speed), and only while no body is closed on.
         away = -(vx * nx + vy * ny)
@@ -661,11 +465,6 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
             k = min(1.0, room / t) if t > 1e-12 else 0.0
             wx, wy = tx * k - coming * nx, ty * k - coming * ny
-            if wall_limits:  # never into a wall: along it
-                giving = [(lx, ly, lim) for lx, ly, _, lim in _wall_limits((x, y), walls, params, giving=True)]
-                others = [(c, r) for j, (c, r, _, robot) in enumerate(around) if robot and j != i]
-                wx, wy = _give_way_by_walls((x, y), (wx, wy), (nx, ny, coming), around[i][0], around[i][2], walls,
-                                            giving, [lim[:3] for lim in limits if lim[3]], others, params)
             # A robot is given way to even into a resting ball's keep-out (a ball nudged is no
             # collision); never into another robot's.
             if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim, robot in limits if robot):
