@@ -159,6 +159,21 @@ ARRIVAL_SHARE = 0.05
 ARRIVAL_MIN_VISITS = 20
 #: Reward events achieved by where the performer itself stands (the go-to modules).
 SELF_ARRIVALS = ("ball_reached", "at_goal")
+#: The reward events whose arrival ends the progress of the module reaching it once the
+#: performer has come to rest there (:meth:`IntentionEngine._at_rest`; the ``ended`` of
+#: :meth:`inference.reliability.ReliabilityTracker.update`): at the ball, what a shot or a pass
+#: does next is the performer's own (it pushes the ball), so one that stands at its ball makes
+#: no more progress on them, and they stall. A performer walking round its ball to push it
+#: passes through GoToBall's arrival states without coming to rest: its shot keeps GoToBall's
+#: last rise as progress meanwhile. At a goal, a performer that brought its ball there has done
+#: its part of a shot (the rest is the ball's), and the go-to-goal's last rise keeps counting.
+#: Measured on the tuning families (geometric, seeds 1 + 2, 20 a family), with the ball's late
+#: evidence (``replay_ball``) in each: 275 of 320 right when no arrival ends its progress, 277
+#: when every one does at once (the go-to-goal families up 4, shots that never scored and whose
+#: performer stood at the goal down 7), 281 with the ball's at once, 279 with the ball's at
+#: rest (kept: at once, the defender's shot at yellow blocked 23-24 of 30 instead of 26; 274
+#: before either).
+ARRIVAL_ENDS_PROGRESS = ("ball_reached",)
 #: A performer at the ball's arrival states that has moved the ball this far (m) from where it
 #: lay when the performer arrived is no longer standing at an achieved "go to the ball": it
 #: dribbles, which is another task.
@@ -234,6 +249,9 @@ class _Robot:
         self.ball_held: tuple[float, float] | None = None
         #: The ball (odometry frame, m) in this frame, when known (None: not).
         self.ball_now: tuple[float, float] | None = None
+        #: (stamp s, point odometry frame m) of the first frame in which the ball was known for
+        #: this performer (None: not yet): where a late evidence puts the ball before then.
+        self.ball_first: tuple[float, tuple[float, float]] | None = None
         #: The performer (odometry frame, m) as last estimated (None: not yet).
         self.perf_now: tuple[float, float] | None = None
         #: Each module's arrival under way (None: not arrived).
@@ -350,7 +368,8 @@ class IntentionEngine:
                  dv_band: float = 0.02, g_band: float = 0.5, hysteresis: bool = True,
                  memory_s: float = 10.0, fresh_s: float = 0.2, max_sigma_m: float = 0.5,
                  name_level: float | None = None, stall_s: float = 2.0, stall_beta: float = 0.1,
-                 heading_mode: str = "module", replay: bool = True, landmark_memory_s: float | None = None):
+                 heading_mode: str = "module", replay: bool = True, landmark_memory_s: float | None = None,
+                 replay_ball: bool = True):
         from inference.modules import value_state
         from inference.value_interp import ValueInterpolator
 
@@ -366,6 +385,9 @@ class IntentionEngine:
         self.heading_mode = heading_mode
         #: Late evidence (module heading, interp mode): see :meth:`_replay`.
         self.replay = bool(replay) and heading_mode == "module" and value_mode == "interp"
+        #: Late evidence puts the ball, before it was first located, where it was found (a
+        #: rigid ball lies where it is until a robot moves it); False: such frames are skipped.
+        self.replay_ball = bool(replay_ball)
         self._pose = ZERO  # the observer in the frame it started in (its odometry), see _odom
         self._pose_inverse = (ZERO, ZERO)  # (pose, its inverse): see _odom
         self._scratch = PerformerViewEstimator(mount, intr, field, heading_mode="module")
@@ -373,6 +395,9 @@ class IntentionEngine:
         self.modules = modules
         self.names = tuple(modules.names)
         self.specs = {s.name: s for s in modules.specs}
+        #: The go-to modules whose arrival ends their progress (:data:`ARRIVAL_ENDS_PROGRESS`).
+        self.arrival_ends_progress = tuple(n for n in self.names
+                                           if self.specs[n].reward.get("event") in ARRIVAL_ENDS_PROGRESS)
         self.n_variables = {n: len(self.specs[n].variables) for n in self.names}
         # V of a value state the module never visited in learning is unknown, not 0: None there
         # (no evidence), else an estimate landing in such a state would read as a sudden fall.
@@ -755,6 +780,8 @@ class IntentionEngine:
         e = self.memory.get(f"{PERFORMER}:{perf.track_id}")
         ball = points.get(BALL)
         robot.ball_now = None if ball is None else self._odom(ball)
+        if robot.ball_first is None and robot.ball_now is not None:
+            robot.ball_first = (frame.stamp, robot.ball_now)
         if perf.track_id in self._whole and e is not None:
             pp = (e.x, e.y)
             robot.perf_now = self._odom(pp)
@@ -831,7 +858,9 @@ class IntentionEngine:
         gets them now; the performer's remembered path since ``since`` (its trail, within
         ``memory_s``) is weighed for it as it would have been, period by period, before this
         frame's evidence. The objects that stand still (goals, teammates) are where the observer
-        has them now; the ball where it was then (entries without it are skipped). This is the
+        has them now; the ball where it was then, and before it was first located (with
+        ``replay_ball``) where it was found: a rigid ball lies where it is until a robot moves
+        it (other entries without it are skipped). This is the
         observer's memory of the performer's own motion, not a world model: positions in its
         odometry frame, from its own sightings."""
         spec_objects = self.object_order[name]
@@ -840,12 +869,15 @@ class IntentionEngine:
         period = self.evidence_period_s
         interp, spec, arrival = self.interpolators[name], self.specs[name], self.arrival[name]
         tracker = robot.reliability
+        first = robot.ball_first if self.replay_ball else None
         bucket, acc, last_state, t0 = None, [], None, None
         for stamp, perf, ball in robot.trail:
             if not (lo < stamp < until):
                 continue
             pts = dict(static)
             if BALL in spec_objects:
+                if ball is None and first is not None and stamp < first[0]:
+                    ball = first[1]  # before the ball was first located it lay where it was found
                 if ball is None:
                     continue
                 pts[BALL] = ball
@@ -895,8 +927,13 @@ class IntentionEngine:
             robot.acc[n] = [0.0, 0]
         robot.next_tick = max(robot.next_tick + self.evidence_period_s, stamp)
         arrived = {n: self._arrived(robot, n, stamp) for n in self.names}
-        g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived)
         rest = None  # whether the performer came to rest: looked up once, when it matters
+        ended = {}
+        for n in self.arrival_ends_progress:
+            if arrived[n]:
+                rest = self._at_rest(robot) if rest is None else rest
+                ended[n] = rest
+        g = robot.reliability.update({n: self._period_value(n, v, arrived[n]) for n, v in means.items()}, arrived, ended)
         for n in self.achieved:
             a = robot.arrival_from[n]
             if arrived[n] and not a.named and stamp - a.since >= ARRIVAL_NAME_S - 1e-9:

@@ -79,7 +79,13 @@ class ReliabilityTracker:
     simplest case). Progress on a part of the task counts for the whole: a learned dribble
     toward a goal holds the shot's V nearly flat for seconds (a coarse table) while the
     go-to-goal's V rises, and the shot must not lose its g for it. 0 (the default) turns it
-    off: the paper's rule."""
+    off: the paper's rule.
+
+    ``ended`` (given to :meth:`update`): the modules whose progress has ended where the
+    performer stays arrived: their window goes on (their V stands at the task's value), so it
+    shows no progress once it has passed, and the modules they are a part of stall again. For
+    an arrival not ended the window stands where the arrival left it while the performer stays
+    (its last rise keeps counting as progress for the modules it is a part of)."""
 
     def __init__(self, names: Iterable[str], beta: float = 0.1, initial: float = 0.0,
                  eps: float | Mapping[str, float] = EQUAL_EPS, hysteresis: bool = False,
@@ -108,26 +114,29 @@ class ReliabilityTracker:
         self.related = {n: tuple(related[n]) for n in self.names} if related is not None else None
         self._at: dict[str, bool] = {n: False for n in self.names}  # the reference V was an arrival's
 
-    def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None) -> dict[str, float]:
+    def update(self, values: Mapping[str, float | None], arrived: Mapping[str, bool] | None = None,
+               ended: Mapping[str, bool] | None = None) -> dict[str, float]:
         for name in self.names:
-            self.update_one(name, values.get(name), bool(arrived and arrived.get(name)))
+            self.update_one(name, values.get(name), bool(arrived and arrived.get(name)), bool(ended and ended.get(name)))
         return dict(self.g)
 
-    def update_one(self, name: str, v: float | None, here: bool = False) -> float:
+    def update_one(self, name: str, v: float | None, here: bool = False, ended: bool = False) -> float:
         """One module's update (see :meth:`update`): ``v`` its V now (None: no evidence),
-        ``here``: the performer is in one of its arrival states. Returns its g."""
+        ``here``: the performer is in one of its arrival states, ``ended``: and the module's
+        progress has ended there (see the class docstring). Returns its g."""
         if v is not None and not math.isfinite(v):
             v = None
         prev = self._v[name]
-        if here and self._at[name] and v is not None:
-            # Arrived then and now: the task is achieved; V moving between the states where
-            # it is achieved (a learned table's few-percent steps there) is neither progress
-            # nor regress.
-            return self.g[name]
-        self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
-        changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
-        if v is not None and (not self.hysteresis or prev is None or changed):
-            self._v[name], self._at[name] = v, here
+        # Arrived then and now: the task is achieved; V moving between the states where it is
+        # achieved (a learned table's few-percent steps there) is neither a rise nor a fall of g.
+        stays = here and self._at[name] and v is not None
+        if stays and not ended:
+            return self.g[name]  # its window of progress stands where the arrival left it
+        if not stays:
+            self.g[name] = update_reliability(self.g[name], prev, v, self.beta, self.eps[name])
+            changed = prev is not None and v is not None and abs(v - prev) > self.eps[name]
+            if v is not None and (not self.hysteresis or prev is None or changed):
+                self._v[name], self._at[name] = v, here
         if self.stall_after and v is not None:
             k, r = self.stall_after, self._recent[name]
             r.append(v)

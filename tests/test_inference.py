@@ -533,6 +533,45 @@ def test_a_goal_found_late_has_the_performers_path_weighed_for_it(modules):
     assert IntentionEngine(modules, heading_mode="travel").replay is False  # module heading only
 
 
+@pytest.mark.timeout(30)
+def test_a_ball_found_late_is_taken_to_have_lain_where_it_was_found(modules):
+    """The performer walks to a ball the observer does not see until it stands at it (geometric
+    camera, real perception): the path it remembers is weighed for the ball's modules with the
+    ball where it was first located, so GoToBall has the rises of the approach and is named once
+    the performer has stood there; without that the approach counts for nothing and the answer
+    stays unknown. Seen from the start, GoToBall is named too."""
+    import numpy as np
+
+    from perception.pipeline import Perception, robot_size_of
+    from robot.config import load_config
+    from robot.field import Pose2D
+    from sim_backend.geometric_camera import measure
+    from sim_backend.state import WorldState
+
+    cfg = load_config()
+    intr, mount = cfg.intrinsics(), cfg.mount()
+    ball, start, stop = (1.6, 0.5), (1.85, -0.6), (1.6, 0.19)
+    n = math.dist(start, stop)
+    answers = {}
+    for label, first_s, replay_ball in (("seen", 0.0, True), ("late", 2.6, True), ("late, not replayed", 2.6, False)):
+        eng = IntentionEngine(modules, mount=mount, intr=intr, replay_ball=replay_ball)
+        per = Perception(cfg.perception.colors, intr, noise_px=0.0, drop_rate=0.0, rng=np.random.default_rng(0),
+                         robot_size=robot_size_of(cfg))
+        for i in range(150):
+            t = i / 30.0
+            s = min(1.0, 0.4 * t / n)  # 0.4 m/s, then it stands at the ball
+            p = (start[0] + s * (stop[0] - start[0]), start[1] + s * (stop[1] - start[1]))
+            state = WorldState({"observer": Pose2D(0.0, 0.0, 0.0), "performer": Pose2D(p[0], p[1], 1.6)}, ball,
+                               {"teammate1": (-1.0, 1.4), "teammate2": (-1.0, -1.4)}, time=t)
+            _, tracks = per.process(measure(state, "observer", mount, intr, stamp=t, seq=i))
+            if t < first_s:  # the observer has not found the ball yet
+                tracks = dataclasses.replace(tracks, tracks=tuple(tr for tr in tracks.tracks if tr.name != "ball"))
+            ests = eng.step(tracks)
+        answers[label] = (ests[0].intention, ests[0].g["GoToBall"])
+    assert answers["seen"][0] == "GoToBall" and answers["late"][0] == "GoToBall", answers
+    assert answers["late, not replayed"][0] is None and answers["late, not replayed"][1] < 0.3, answers
+
+
 @pytest.mark.timeout(20)
 def test_a_performer_coming_back_into_view_is_matched_by_its_bearing_not_its_cut_size(modules):
     """A performer coming into view as the observer turns back is cut by the image border: its

@@ -247,3 +247,27 @@ def test_no_stall_while_a_part_of_the_task_makes_progress():
     for k in range(12):
         u.update({"S": 0.5 + 0.05 * k, "G": 0.5})
     assert u.g["S"] == 1.0 and u.g["G"] < g_g
+
+
+def test_an_arrival_whose_progress_ended_lets_the_modules_it_is_a_part_of_stall():
+    # A go-to module (B) arrives and the performer stays there: B's g is kept (its task is
+    # done). Once its progress has ended there (at the ball, the performer came to rest: a
+    # shot's next step is its own push), B shows none when the window has passed, so a shot (S,
+    # of which B is a part) whose V stands still loses its g; while it has not (a performer
+    # walking round its ball, or at a goal it brought its ball to), B's last rise keeps counting.
+    def run(ended):
+        t = ReliabilityTracker(["S", "B"], beta=0.1, eps=0.01, hysteresis=True, stall_after=3, stall_beta=0.1,
+                               related={"S": ("S", "B"), "B": ("B",)})
+        for k in range(5):  # the approach: both rise
+            t.update({"S": 0.1 * k, "B": 0.15 * k}, {"S": False, "B": False})
+        t.update({"S": 0.45, "B": 1.0}, {"S": False, "B": True})  # arriving is a rise
+        g0 = dict(t.g)
+        assert g0["S"] > 0.3 and g0["B"] > 0.3
+        for _ in range(12):  # standing there
+            t.update({"S": 0.45, "B": 1.0}, {"S": False, "B": True}, {"B": ended})
+        assert t.g["B"] == pytest.approx(g0["B"])  # arrived: kept either way
+        return t.g["S"], g0["S"]
+
+    s_ended, _ = run(True)
+    s_kept, s0 = run(False)
+    assert s_ended == 0.0 and s_kept == pytest.approx(s0)
