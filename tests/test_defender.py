@@ -250,6 +250,109 @@ def test_the_tracks_give_positions_in_the_odometry_frame():
     assert math.hypot(*role.memory.ball_vel) < 0.3
 
 
+def test_the_defender_is_ready_only_once_it_has_seen_both_and_turned_to_face_them():
+    """Before a play the defender must have the performer and the ball in sight and have finished
+    turning to the heading it wants: a robot still turning sees the ball sweep across its view."""
+    role = DefenderRole(MOUNT, INTR)
+    pose = (0.0, 0.0, 0.0)
+    frame = TrackFrame(0.0, 1, 320, 240, (_track("ball", 1, (1.5, 0.3), pose, 0.0),
+                                          _track("performer", 2, (2.0, 0.0), pose, 0.0)))
+    assert not role.ready(now=0.0)  # nothing seen yet
+    role.on_tracks(frame, 0.0)
+    assert role.ready(now=0.1)  # no heading wanted yet
+    role.tick(0.1)
+    want = role.last.heading
+    assert want is not None and role.ready(now=0.1, facing_tol=abs(want) + 1e-6)
+    role.set_pose((0.0, 0.0, want + 0.5))  # still half a radian to turn
+    assert not role.ready(now=0.1)
+    role.set_pose((0.0, 0.0, want + 0.05))
+    assert role.ready(now=0.1)
+    assert not role.ready(now=0.1 + P.lost_after_s + 0.1)  # seen too long ago
+
+
+def test_a_resting_ball_stays_at_rest_while_the_defender_turns_with_frames_that_come_late():
+    """The defender turns in place (the yaw rate up to 0.8 rad/s in 0.1 s, held, and down again)
+    while a ball lies still 1.5 m away; each frame is taken at the pose of its stamp and reaches
+    the role 60 ms later, after newer odometry. Placed at the pose of its stamp, the ball keeps
+    a speed under 0.05 m/s (at rest for every strategy); placed at the newest pose, its
+    bearing swept with the turn's start and end: a ghost speed of about the reactive strategy's
+    threshold (more with a longer delay)."""
+    ball = (1.5, 0.3)
+    dt, latency = 0.02, 0.06
+
+    def rate(t):  # rad/s: the turn's profile
+        return 0.8 * min(1.0, t / 0.1, max(0.0, (1.0 - t) / 0.1)) if 0.0 <= t <= 1.0 else 0.0
+
+    def run(at_stamp: bool) -> float:
+        role = DefenderRole(MOUNT, INTR)
+        th, t, frames, worst = -0.2, -0.5, [], 0.0
+        while t < 1.6:
+            role.set_pose((0.0, 0.0, th), stamp=t)
+            if round(t / dt) % 2 == 0:  # a frame every 40 ms, taken now
+                frames.append((t, _track("ball", 1, ball, (0.0, 0.0, th), t)))
+            while frames and frames[0][0] <= t - latency + 1e-9:  # delivered 60 ms later
+                stamp, tr = frames.pop(0)
+                frame = TrackFrame(stamp, 1, 320, 240, (tr,))
+                if at_stamp:
+                    role.on_tracks(frame, stamp)
+                else:
+                    role.memory.update(frame, role.pose, stamp)
+                if role.memory.ball_vel is not None:
+                    worst = max(worst, math.hypot(*role.memory.ball_vel))
+            th += rate(t) * dt
+            t = round(t + dt, 9)
+        assert th > 0.5  # it turned
+        return worst
+
+    assert run(at_stamp=True) < 0.05
+    assert run(at_stamp=False) > 0.6 * P.ball_moving  # the ghost, had the frame been placed at the newest pose
+
+
+def test_a_resting_ball_leaving_the_view_by_its_side_does_not_seem_to_roll():
+    """The geometric camera sees a resting ball 1.5 m away slide out of the view by the image's
+    side while the defender turns at 0.8 rad/s; its box, cut by the side, narrows to a sliver
+    whose lowest row rises. The role keeps the ball where it was last seen whole and at rest."""
+    from robot.field import Pose2D
+    from sim_backend.geometric_camera import measure
+    from sim_backend.state import WorldState
+
+    ball = (1.5, 0.0)
+    role = DefenderRole(MOUNT, INTR)
+    th, cut, worst, far, first = 0.0, 0, 0.0, 0.0, None
+    for k in range(40):
+        t = k / 30.0
+        role.set_pose((0.0, 0.0, th), stamp=t)
+        state = WorldState(robots={"observer": Pose2D(0.0, 0.0, th), "performer": Pose2D(-2.5, 1.5, 0.0)},
+                           ball=ball, teammates={"teammate1": (-2.5, 1.8), "teammate2": (-2.8, 1.8)})
+        dets = [d for d in measure(state, "observer", MOUNT, INTR).detections if d.name == "ball"]
+        tracks = tuple(Track(1, "ball", TrackStatus.CONFIRMED, d.u, d.v, d.bottom, d.bbox[2], d.bbox[3],
+                             age_s=1.0, since_seen_s=0.0) for d in dets)
+        cut += any(d.bbox[0] <= 1.0 or d.bbox[0] + d.bbox[2] >= INTR.width - 1.0 for d in dets)
+        role.on_tracks(TrackFrame(t, k + 1, INTR.width, INTR.height, tracks), t)
+        if role.memory.ball_vel is not None:
+            worst = max(worst, math.hypot(*role.memory.ball_vel))
+        first = first if k else role.memory.pos["ball"]
+        far = max(far, math.dist(role.memory.pos["ball"], first))
+        th += 0.8 / 30.0
+    assert cut >= 2  # it was seen cut by the side on its way out
+    assert worst < 0.1 and far < 0.04  # it stays where it was first seen (whole)
+
+
+def test_the_pose_of_a_frame_is_interpolated_between_the_odometry_around_its_stamp():
+    role = DefenderRole(MOUNT, INTR)
+    assert role.pose_at(5.0) == (0.0, 0.0, 0.0)  # nothing set yet: where it started
+    role.set_pose((0.0, 0.0, 3.0), stamp=1.0)
+    role.set_pose((1.0, 2.0, -3.0), stamp=2.0)  # across the +-pi seam
+    x, y, th = role.pose_at(1.5)
+    assert abs(x - 0.5) < 1e-9 and abs(y - 1.0) < 1e-9 and abs(abs(th) - math.pi) < 1e-6  # the short way round
+    assert role.pose_at(0.0) == (0.0, 0.0, 3.0) and role.pose_at(9.0) == (1.0, 2.0, -3.0)
+    for k in range(200):  # kept to about a second
+        role.set_pose((0.0, 0.0, 0.0), stamp=2.0 + 0.02 * (k + 1))
+    assert role.pose_at(2.0) == (0.0, 0.0, 0.0) and len(role._poses) <= 52
+    role.set_pose((7.0, 0.0, 0.0), stamp=0.5)  # the clock went back: the history starts again
+    assert role.pose_at(6.0) == (7.0, 0.0, 0.0)
+
+
 def test_a_performer_cut_by_the_image_bottom_is_kept_near_not_at_its_old_range():
     """The performer seen whole at 1.5 m, then so near that its floor contact is below the image:
     the role keeps it on its new bearing no farther than the image's bottom row allows (inside
@@ -723,7 +826,7 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     assert [r["name"] for r in data["rows"]] == [n for n, _ in ROWS] and data["oracle_after_s"] == 0.0
     for r in data["rows"]:
         assert r["trials"] == 1 and set(r["strategies"]) == {"intention", "reactive", "oracle", "still"}
-        assert r["median_ball_moves_s"] is not None and r["median_ball_moves_s"] > 1.0  # it walks round the ball first
+        assert r["median_ball_moves_s"] is not None and r["median_ball_moves_s"] > 1.0  # it walks to the ball first
         assert r["median_reveal_s"] is None or r["median_reveal_s"] < r["median_ball_moves_s"] + 1.0
         for m in r["strategies"].values():
             assert set(m) == {"blocks", "rate", "ci95", "median_start_s", "collisions", "collisions_by_body",
@@ -740,6 +843,40 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     assert "| ShootBlue |" in (tmp_path / "defend.md").read_text()
     for _, stem in ROWS:
         assert (tmp_path / f"{stem}.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("stem", ["pass_teammate1", "pass_teammate2"])
+def test_a_pass_row_runs_across_the_field_from_behind_the_ball_with_the_receiver_in_first_view(stem):
+    """The pass rows as laid out: the lane runs more than 60 deg off both goals' lines (the
+    performer's approach tells a pass from a shot), the performer comes from behind the ball
+    (within 35 deg of the lane's line), the defender starts behind the ball's start and to the
+    side of the lane, first facing the receiver (within the camera's half view)."""
+    import random
+
+    from intentbot.experiments.defend import DEFEND_DIR, row_targets
+    from intentbot.experiments.scenario import load_scenario
+
+    sc = load_scenario(DEFEND_DIR / f"{stem}.toml")
+    half_view = math.atan(INTR.cx / INTR.fx)  # rad: the optical axis to the image's left side
+
+    def angle(a, b):
+        return abs(math.degrees(math.remainder(math.atan2(a[1], a[0]) - math.atan2(b[1], b[0]), math.tau)))
+
+    for seed in range(50):
+        lay = sc.sample_layout(random.Random(seed))
+        targets = row_targets(lay)
+        b, r = lay.ball, targets[sc.truth]
+        lane = (r[0] - b[0], r[1] - b[1])
+        for goal in ("ShootBlue", "ShootYellow"):
+            g = targets[goal]
+            assert 60.0 < angle(lane, (g[0] - b[0], g[1] - b[1])) < 120.0
+        p, o = lay.performer, lay.observer
+        assert angle((b[0] - p.x, b[1] - p.y), lane) < 35.0
+        rel = (o.x - b[0], o.y - b[1])
+        along = (rel[0] * lane[0] + rel[1] * lane[1]) / math.hypot(*lane)
+        assert along < 0.0 and math.hypot(*rel) ** 2 - along ** 2 > 0.8 ** 2  # behind the ball, 0.8 m or more aside
+        to_r = math.atan2(r[1] - o.y, r[0] - o.x)
+        assert abs(math.remainder(to_r - o.heading, math.tau)) < half_view
 
 
 @pytest.mark.parametrize("option,value,says", [("--rows", "ShootBlue,Goalie", "expected a comma-separated list"),

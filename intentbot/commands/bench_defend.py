@@ -2,8 +2,12 @@
 reacts to the ball.
 
 Rows: a shot at each goal and a pass to each teammate (``scenarios/defend/*.toml``); the
-performer (smooth controller, unaware of the defender) walks round the ball and pushes it to its
-target; the defender starts off the line. Every trial runs the whole stack
+performer (smooth controller, unaware of the defender) pushes the ball to its target: for a shot
+it walks round the ball first, a pass runs across the field and its performer comes from behind
+the ball. The defender starts behind the ball and to the side of its path; on a pass row it first
+faces the receiver and turns to find the performer. Rows ``PassToTeammate1-round`` and
+``PassToTeammate2-round`` (only when named in ``--rows``) lay the passes out as the shots are:
+their performer's walk round the ball passes a shot's approach point. Every trial runs the whole stack
 (:mod:`intentbot.experiments.defend`: the daemon on the embedded simulation, camera ->
 perception -> zenoh -> inference -> role -> base -> CAN -> simulated ODrive nodes -> PyBullet), in
 real time, trials spread over ``--workers`` processes. Strategies, on the same trials (the same
@@ -240,7 +244,7 @@ def _names(option: str, text: str, allowed: tuple) -> tuple:
 
 
 def cmd_defend(args) -> int:
-    from intentbot.experiments.defend import ROWS, check_oracle_after
+    from intentbot.experiments.defend import EXTRA_ROWS, ROWS, check_oracle_after
 
     if args.trials < 1:
         raise SystemExit("intentbot bench defend: --trials must be >= 1")
@@ -251,8 +255,8 @@ def cmd_defend(args) -> int:
     except ValueError:
         raise SystemExit(f"intentbot bench defend: --oracle-after must be a number of seconds >= 0, "
                          f"got {args.oracle_after!r}") from None
-    names = _names("--rows", args.rows, tuple(n for n, _ in ROWS)) if args.rows else None
-    rows = tuple(r for r in ROWS if r[0] in names) if names else None
+    names = _names("--rows", args.rows, tuple(n for n, _ in ROWS + EXTRA_ROWS)) if args.rows else None
+    rows = tuple(r for r in ROWS + EXTRA_ROWS if r[0] in names) if names else None
     strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER
     doc = run_experiment(args.trials, args.seed, Path(args.out), camera=args.camera, workers=args.workers,
                          rows=rows, strategies=strategies, progress=not args.no_progress,
@@ -262,7 +266,7 @@ def cmd_defend(args) -> int:
 
 
 def register(subparsers) -> None:
-    from intentbot.experiments.defend import ROWS
+    from intentbot.experiments.defend import EXTRA_ROWS, ROWS
 
     p = subparsers.add_parser("defend", help="a defender acting on the inferred intention against a reactive one",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -272,7 +276,8 @@ def register(subparsers) -> None:
                    help="the defender's camera: rendered pixels or the geometric fast path (default)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--rows", default=None, metavar="ROW,...",
-                   help="only these rows, comma-separated: " + ", ".join(n for n, _ in ROWS) + " (default all)")
+                   help="only these rows, comma-separated: " + ", ".join(n for n, _ in ROWS + EXTRA_ROWS)
+                   + " (default: " + ", ".join(n for n, _ in ROWS) + ")")
     p.add_argument("--strategies", default=None, metavar="STRATEGY,...",
                    help="only these strategies, comma-separated: " + ", ".join(STRATEGY_ORDER) + " (default all)")
     p.add_argument("--oracle-after", type=float, default=0.0, metavar="S",

@@ -11,9 +11,10 @@ daemon's perception and control loops are paced on the wall clock, so a faster s
 starve them of frames.
 
 Before the play starts the defender watches the standing performer until it has seen the
-performer and the ball and the intention node has answered a few frames (the scenario places it
-so that the performer, the ball and the performer's target are in view: the intention needs
-them); then the trial starts (t = 0): the performer's controller (smooth, fed the world's
+performer and the ball, has finished turning to face them, and the intention node has answered a
+few frames (the scenario places it so that it sees the performer's target before the play: in
+view on a shot row; on a pass row it first faces the receiver and turns to find the performer,
+and the intention remembers what it saw); then the trial starts (t = 0): the performer's controller (smooth, fed the world's
 ground truth WITHOUT the defender in it: it is unaware of the defender) runs at 30 Hz on the
 runner thread, and :class:`TrialProbe` watches the ground truth every physics step.
 
@@ -55,9 +56,15 @@ from robot.field import FieldSpec
 log = logging.getLogger(__name__)
 
 DEFEND_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "defend"
-#: (row name, scenario file stem), in table order.
+#: (row name, scenario file stem), in table order: the rows a run has by default.
 ROWS = (("ShootBlue", "shoot_blue"), ("ShootYellow", "shoot_yellow"),
         ("PassToTeammate1", "pass_teammate1"), ("PassToTeammate2", "pass_teammate2"))
+#: Rows run only when named (``--rows``): the passes laid out as the shots are, the performer
+#: starting on the receiver's side and walking round the ball. Its walk passes the approach point
+#: of a shot at the nearer goal, so its motion tells the pass apart only once the push has begun
+#: (about 3.6 s): later than any defender that holds on unknown can act on (the measured limit,
+#: docs/results.md).
+EXTRA_ROWS = (("PassToTeammate1-round", "pass_teammate1_round"), ("PassToTeammate2-round", "pass_teammate2_round"))
 TOUCH_MARGIN_M = 0.02
 MOVING_M_S = 0.05
 PERFORMER_HZ = 30.0

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from dataclasses import dataclass, field
 
 from robot.config import DefenderSection
@@ -504,6 +505,31 @@ def base_twist(arbiter_mode: str, arbiter_reason: str, arbiter_twist: Twist, rol
     return Twist(), f"stop: {arbiter_reason}"
 
 
+#: How much odometry (s) the role keeps to place a track frame at the pose it was taken from: a
+#: frame reaches the role some 20-100 ms after its capture, and a robot turning at 0.8 rad/s turns
+#: 0.04 rad in 50 ms, which at the turn's start and end sweeps a ball 1.5 m away by 6 cm: a ghost
+#: velocity of the ball, which the reactive strategy chased and which made a resting ball look
+#: rolling (its keep-out then lapses).
+POSE_HISTORY_S = 1.0
+
+
+def _pose_at(history, stamp: float, default: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The pose at ``stamp`` from ``history`` ((stamp, pose) in time order): linear between the two
+    around it (the heading the short way round), else the nearest end; ``default`` when empty."""
+    if not history:
+        return default
+    if stamp <= history[0][0]:
+        return history[0][1]
+    if stamp >= history[-1][0]:
+        return history[-1][1]
+    for (t0, p0), (t1, p1) in zip(history, list(history)[1:]):
+        if t0 <= stamp <= t1:
+            k = 0.0 if t1 <= t0 else (stamp - t0) / (t1 - t0)
+            return (p0[0] + k * (p1[0] - p0[0]), p0[1] + k * (p1[1] - p0[1]),
+                    _wrap(p0[2] + k * _wrap(p1[2] - p0[2])))
+    return history[-1][1]
+
+
 class ObjectMemory:
     """Where each object is, in the odometry frame, from the robot's own tracks (see the module
     docstring). ``mount``/``intr``: the robot's camera (:mod:`robot.camera_model`)."""
@@ -579,8 +605,14 @@ class ObjectMemory:
             if t.name not in best or t.age_s > best[t.name].age_s:
                 best[t.name] = t  # the longest-lived track of a class
         for name, t in best.items():
-            p = self.floor_point(t)
             old = self.pos.get(name)
+            if name == BALL and old is not None and cut_by_side(t, self.intr):
+                # A ball the image's side cuts shows a sliver: its column and lowest row are the
+                # sliver's (leaving the view, its box's bottom row rose and the ball seemed to
+                # roll away at 0.4-0.6 m/s). Still in view: kept where it was last seen whole.
+                self.seen_at[name] = now
+                continue
+            p = self.floor_point(t)
             # Seen, but its floor contact is below the image (near) or unmeasurable: a body seen
             # whole across is ranged by its width; else the new bearing at the last known range
             # (it is still in view, not lost), no farther than a contact below the image allows
@@ -650,20 +682,27 @@ class DefenderRole:
         self.engaged = engaged
         self._lock = threading.Lock()
         self.pose = (0.0, 0.0, 0.0)
+        #: (stamp s, pose) of the last POSE_HISTORY_S of odometry: each track frame is placed at
+        #: the pose the robot had when the frame was taken (:meth:`pose_at`).
+        self._poses: deque = deque()
         self.intention: str | None = None
         self._lost_since: float | None = None
         self._threat: str | None = None
         self._threat_at = -math.inf
         self.last: Decision = Decision(None, None, "starting")
 
-    def ready(self, now: float | None = None) -> bool:
-        """The performer and the ball seen within ``lost_after_s`` (``now``: s, wall clock)."""
+    def ready(self, now: float | None = None, facing_tol: float = 0.1) -> bool:
+        """The performer and the ball seen within ``lost_after_s`` (``now``: s, wall clock), and
+        the robot turned to within ``facing_tol`` (rad) of the heading its last decision wants
+        (a robot still turning sees the ball sweep across its view, which reads as motion)."""
         import time
 
         now = time.time() if now is None else now
         with self._lock:
             seen = [self.memory.seen_at.get(n) for n in (PERFORMER, BALL)]
-            return all(t is not None and now - t <= self.params.lost_after_s for t in seen)
+            want = self.last.heading
+            turned = want is None or abs(_wrap(want - self.pose[2])) <= facing_tol
+            return turned and all(t is not None and now - t <= self.params.lost_after_s for t in seen)
 
     def engage(self) -> None:
         with self._lock:
@@ -675,14 +714,31 @@ class DefenderRole:
         with self._lock:
             self.oracle = intention
 
-    def set_pose(self, pose: tuple[float, float, float]) -> None:
-        """The robot's odometry pose (x m, y m, heading rad)."""
+    def set_pose(self, pose: tuple[float, float, float], stamp: float | None = None) -> None:
+        """The robot's odometry pose (x m, y m, heading rad) at ``stamp`` (s, the clock of the
+        track frames' stamps, the wall clock; default now)."""
+        import time
+
+        stamp = time.time() if stamp is None else stamp
         with self._lock:
             self.pose = pose
+            h = self._poses
+            if h and stamp < h[-1][0]:
+                h.clear()  # the clock went back: start the history again
+            h.append((stamp, pose))
+            while len(h) > 2 and stamp - h[1][0] >= POSE_HISTORY_S:
+                h.popleft()
+
+    def pose_at(self, stamp: float) -> tuple[float, float, float]:
+        """The odometry pose at ``stamp`` (s), interpolated between the poses set around it; the
+        oldest or newest one kept outside them (see :data:`POSE_HISTORY_S`)."""
+        with self._lock:
+            return _pose_at(self._poses, stamp, self.pose)
 
     def on_tracks(self, frame, now: float) -> None:
+        """Fold a track frame in, taken at ``now`` (s: its stamp), placed at the pose of that moment."""
         with self._lock:
-            self.memory.update(frame, self.pose, now)
+            self.memory.update(frame, _pose_at(self._poses, now, self.pose), now)
 
     def on_intention(self, intention: str | None, now: float | None = None) -> None:
         """The performer's inferred intention (a module name, or None: unknown) at ``now`` (s,
