@@ -6,7 +6,10 @@ ODrive encoder estimates). Every position the role uses is the robot's own estim
 each object's floor contact point is found from its Kalman track's lowest image row and column
 through the camera model (:func:`robot.camera_model.pixel_to_floor`, the ground plane), moved out
 by the object's radius along the viewing ray, and put into the odometry frame at the robot's pose
-of that frame (:class:`ObjectMemory`). Static objects (goals, teammates) are averaged, so a goal
+when the frame was taken (its stamp, interpolated in the last :data:`POSE_HISTORY_S` of odometry,
+:meth:`DefenderRole.pose_at`; the frame arrives tens of milliseconds later) (:class:`ObjectMemory`).
+A ball whose box an image side cuts keeps the place it was last seen whole at (the sliver's column
+and lowest row are not the ball's). Static objects (goals, teammates) are averaged, so a goal
 seen once stays known while the robot turns away from it, and a box that an image side cuts
 stands in for one only until the object is seen whole, and never when it is much narrower than a
 cut box seen before (a sliver at the image's edge is the object's end, not its centre); the
@@ -522,12 +525,15 @@ def _pose_at(history, stamp: float, default: tuple[float, float, float]) -> tupl
         return history[0][1]
     if stamp >= history[-1][0]:
         return history[-1][1]
-    for (t0, p0), (t1, p1) in zip(history, list(history)[1:]):
-        if t0 <= stamp <= t1:
+    newer = history[-1]
+    for older in reversed(history):  # from the newest: a frame is a few poses old
+        if older[0] <= stamp:
+            (t0, p0), (t1, p1) = older, newer
             k = 0.0 if t1 <= t0 else (stamp - t0) / (t1 - t0)
             return (p0[0] + k * (p1[0] - p0[0]), p0[1] + k * (p1[1] - p0[1]),
                     _wrap(p0[2] + k * _wrap(p1[2] - p0[2])))
-    return history[-1][1]
+        newer = older
+    return history[0][1]
 
 
 class ObjectMemory:
