@@ -615,7 +615,7 @@ class ObjectMemory:
             if name == BALL and old is not None and cut_by_side(t, self.intr):
                 # A ball the image's side cuts shows a sliver: its column and lowest row are the
                 # sliver's (leaving the view, its box's bottom row rose and the ball seemed to
-                # roll away at 0.4-0.6 m/s). Still in view: kept where it was last seen whole.
+                # roll away at 0.4-0.7 m/s). Still in view: kept where it was last seen whole.
                 self.seen_at[name] = now
                 continue
             p = self.floor_point(t)
