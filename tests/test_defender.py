@@ -820,7 +820,7 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     from intentbot.commands.bench_defend import run_experiment
     from intentbot.experiments.defend import ROWS
 
-    doc = run_experiment(1, 0, tmp_path, camera="geometric", workers=2, progress=False)
+    doc = run_experiment(1, 0, tmp_path, camera="geometric", workers=2, progress=False, record=tmp_path / "rec")
     data = json.loads((tmp_path / "results.json").read_text())
     assert data == doc
     assert [r["name"] for r in data["rows"]] == [n for n, _ in ROWS] and data["oracle_after_s"] == 0.0
@@ -843,6 +843,18 @@ def test_a_small_bench_defend_run_writes_every_file(tmp_path):
     assert "| ShootBlue |" in (tmp_path / "defend.md").read_text()
     for _, stem in ROWS:
         assert (tmp_path / f"{stem}.png").stat().st_size > 1000
+    from mcap.stream_reader import StreamReader
+
+    from intentbot.commands.bench_defend import recording_name
+
+    recs = sorted((tmp_path / "rec").iterdir())
+    assert [p.name for p in recs] == sorted(recording_name(stem, s, 0) for _, stem in ROWS
+                                            for s in ("intention", "reactive", "oracle", "still"))
+    with open(tmp_path / "rec" / recording_name(ROWS[0][1], "intention", 0), "rb") as fh:
+        records = list(StreamReader(fh).records)
+    topics = {r.topic for r in records if type(r).__name__ == "Channel"}
+    assert {"intentbot/observer/behaviour/decision", "intentbot/observer/perception/tracks"} <= topics
+    assert sum(type(r).__name__ == "Message" for r in records) > 50  # the whole trial, not its start
 
 
 @pytest.mark.parametrize("stem", ["pass_teammate1", "pass_teammate2"])

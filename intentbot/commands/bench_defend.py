@@ -28,7 +28,10 @@ with a touch of each body; ``collisions_defender_moving``: trials with a touch d
 defender was moving toward the body it touched (the others are bodies that came to it: the
 performer does not know the defender is there).
 
-``--rows`` and ``--strategies`` run a subset (the same seeds, so the same starts).
+``--rows`` and ``--strategies`` run a subset (the same seeds, so the same starts). ``--record DIR``
+keeps each trial's MCAP recording (``DIR/<row file>-<strategy>-<seed>.mcap``: everything the
+daemon published, the role's decisions with their targets and twists among it), so a touch or a
+miss can be read where it happened rather than re-run (a real-time trial is not the same twice).
 
 Writes into ``--out``: ``results.json`` (rows x strategies: blocks, rate, Wilson 95 % interval,
 median start, collisions; ``touches``: every touch of every trial; ``outcomes``: one record per
@@ -54,14 +57,20 @@ STRATEGY_ORDER = ("intention", "reactive", "oracle", "still")
 TOUCH_BODIES = ("performer", "teammate1", "teammate2")
 
 
+def recording_name(stem: str, strategy: str, seed: int) -> str:
+    """The file name of one trial's recording in ``--record DIR``."""
+    return f"{stem}-{strategy}-{seed}.mcap"
+
+
 def _job(job):
     """Worker: one trial of one strategy."""
     from intentbot.experiments.defend import run_defend_trial
     from intentbot.experiments.scenario import load_scenario
 
-    path, row, strategy, seed, camera, oracle_after_s = job
+    path, row, strategy, seed, camera, oracle_after_s, record = job
     logging.getLogger().setLevel(logging.ERROR)  # the driver's per-trial chatter would drown the bar
-    return run_defend_trial(load_scenario(path), row, strategy, seed, camera=camera, oracle_after_s=oracle_after_s)
+    return run_defend_trial(load_scenario(path), row, strategy, seed, camera=camera, oracle_after_s=oracle_after_s,
+                            record=record)
 
 
 def summarise_row(name: str, truth: str, outcomes: list) -> dict:
@@ -184,9 +193,10 @@ def plot_row(row: str, outcomes: list, path: Path) -> Path:
 
 def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric", workers: int = 2,
                    rows: tuple | None = None, strategies: tuple = STRATEGY_ORDER, progress: bool = True,
-                   oracle_after_s: float = 0.0) -> dict:
+                   oracle_after_s: float = 0.0, record: Path | None = None) -> dict:
     """Run ``trials`` trials of every row and strategy; write and return results.json's document
-    (``oracle_after_s``: when the oracle is told the truth, s after the performer's start)."""
+    (``oracle_after_s``: when the oracle is told the truth, s after the performer's start;
+    ``record``: a folder for one MCAP recording per trial, :func:`recording_name`)."""
     import multiprocessing as mp
 
     from tqdm import tqdm
@@ -200,7 +210,10 @@ def run_experiment(trials: int, seed: int, out: Path, camera: str = "geometric",
         raise ValueError(f"unknown strategies {unknown} (expected some of {', '.join(STRATEGY_ORDER)})")
     scenarios = {name: load_scenario(DEFEND_DIR / f"{stem}.toml") for name, stem in rows}  # validate first
     check_oracle_after(oracle_after_s)  # before any worker starts
-    jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera, oracle_after_s)
+    if record is not None:
+        Path(record).mkdir(parents=True, exist_ok=True)
+    jobs = [(str(DEFEND_DIR / f"{stem}.toml"), name, strat, seed + i, camera, oracle_after_s,
+             None if record is None else str(Path(record) / recording_name(stem, strat, seed + i)))
             for i in range(trials) for name, stem in rows for strat in strategies]
     results: dict[str, list] = {name: [] for name, _ in rows}
     bar = tqdm(total=len(jobs), unit="trial", desc="defend", disable=not progress, file=sys.stderr)
@@ -260,7 +273,7 @@ def cmd_defend(args) -> int:
     strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER
     doc = run_experiment(args.trials, args.seed, Path(args.out), camera=args.camera, workers=args.workers,
                          rows=rows, strategies=strategies, progress=not args.no_progress,
-                         oracle_after_s=args.oracle_after)
+                         oracle_after_s=args.oracle_after, record=Path(args.record) if args.record else None)
     print((Path(args.out) / "defend.md").read_text())
     return 0 if doc["rows"] else 1
 
@@ -283,5 +296,8 @@ def register(subparsers) -> None:
     p.add_argument("--oracle-after", type=float, default=0.0, metavar="S",
                    help="tell the oracle the truth S s after the performer's start instead of at 0 (default 0)")
     p.add_argument("--out", default="out/defend", help="output folder (default out/defend)")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="record each trial's daemon to DIR/<row file>-<strategy>-<seed>.mcap (tracks, intentions, "
+                        "decisions, base state: to read a trial where something happened; default none)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_defend)

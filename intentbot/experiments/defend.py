@@ -266,11 +266,12 @@ def check_oracle_after(oracle_after_s: float) -> float:
 
 
 def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: str = "geometric",
-                     config=None, oracle_after_s: float = 0.0) -> TrialOutcome:
+                     config=None, oracle_after_s: float = 0.0, record: str | None = None) -> TrialOutcome:
     """One trial of ``scenario`` (layout drawn with ``random.Random(seed)``) defended by
     ``strategy`` through the whole daemon stack (see the module docstring); the ``oracle`` is
     told the truth ``oracle_after_s`` s (simulated) after the performer's start (the trial's clock:
-    the rendered trials run slower than the wall clock)."""
+    the rendered trials run slower than the wall clock); ``record``: an MCAP file for the daemon's
+    recording (None: none)."""
     from intentbot.daemon import Daemon, DaemonOptions
     from intentbot.roles.defender import STRATEGIES
 
@@ -287,7 +288,7 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
     opts = DaemonOptions(sim=True, listen=[f"tcp/127.0.0.1:{_free_port()}"], activate=True, performer=None,
                          role="defender", role_strategy=strategy,
                          role_oracle=scenario.truth if strategy == "oracle" and not told_late else None,
-                         role_engaged=False,
+                         role_engaged=False, record=record,
                          layout=layout, world_hooks=(probe,))
     daemon = holder["daemon"] = Daemon(cfg, opts)
     ready = False
