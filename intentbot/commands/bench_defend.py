@@ -257,7 +257,7 @@ def _names(option: str, text: str, allowed: tuple) -> tuple:
 
 
 def cmd_defend(args) -> int:
-    from intentbot.experiments.defend import EXTRA_ROWS, ROWS, check_oracle_after
+    from intentbot.experiments.defend import ALL_ROWS, ROWS, check_oracle_after
 
     if args.trials < 1:
         raise SystemExit("intentbot bench defend: --trials must be >= 1")
@@ -268,8 +268,8 @@ def cmd_defend(args) -> int:
     except ValueError:
         raise SystemExit(f"intentbot bench defend: --oracle-after must be a number of seconds >= 0, "
                          f"got {args.oracle_after!r}") from None
-    names = _names("--rows", args.rows, tuple(n for n, _ in ROWS + EXTRA_ROWS)) if args.rows else None
-    rows = tuple(r for r in ROWS + EXTRA_ROWS if r[0] in names) if names else None
+    names = _names("--rows", args.rows, tuple(n for n, _ in ALL_ROWS)) if args.rows else None
+    rows = tuple(r for r in ALL_ROWS if r[0] in names) if names else None
     strategies = _names("--strategies", args.strategies, STRATEGY_ORDER) if args.strategies else STRATEGY_ORDER
     doc = run_experiment(args.trials, args.seed, Path(args.out), camera=args.camera, workers=args.workers,
                          rows=rows, strategies=strategies, progress=not args.no_progress,
@@ -279,7 +279,7 @@ def cmd_defend(args) -> int:
 
 
 def register(subparsers) -> None:
-    from intentbot.experiments.defend import EXTRA_ROWS, ROWS
+    from intentbot.experiments.defend import ALL_ROWS, ROWS
 
     p = subparsers.add_parser("defend", help="a defender acting on the inferred intention against a reactive one",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -289,7 +289,7 @@ def register(subparsers) -> None:
                    help="the defender's camera: rendered pixels or the geometric fast path (default)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--rows", default=None, metavar="ROW,...",
-                   help="only these rows, comma-separated: " + ", ".join(n for n, _ in ROWS + EXTRA_ROWS)
+                   help="only these rows, comma-separated: " + ", ".join(n for n, _ in ALL_ROWS)
                    + " (default: " + ", ".join(n for n, _ in ROWS) + ")")
     p.add_argument("--strategies", default=None, metavar="STRATEGY,...",
                    help="only these strategies, comma-separated: " + ", ".join(STRATEGY_ORDER) + " (default all)")

@@ -65,6 +65,8 @@ ROWS = (("ShootBlue", "shoot_blue"), ("ShootYellow", "shoot_yellow"),
 #: (about 3.6 s): later than any defender that holds on unknown can act on (the measured limit,
 #: docs/results.md).
 EXTRA_ROWS = (("PassToTeammate1-round", "pass_teammate1_round"), ("PassToTeammate2-round", "pass_teammate2_round"))
+#: Every row ``--rows`` may name, in table order.
+ALL_ROWS = ROWS + EXTRA_ROWS
 TOUCH_MARGIN_M = 0.02
 MOVING_M_S = 0.05
 PERFORMER_HZ = 30.0
