@@ -509,12 +509,14 @@ def test_beside_a_running_performer_the_defender_can_overtake_it_but_never_close
 
 def test_a_performer_coming_at_the_defender_is_given_way():
     """The performer walks at a holding defender inside its slide band at 0.3 m/s: the defender
-    moves off at least as fast; with a teammate right behind it, it does not back into that one."""
+    moves off at least as fast and out of its line of travel; with a teammate right behind it, it
+    does not back into that one."""
     pose = (0.0, 0.0, 0.0)
     perf = (0.65, 0.0)
     sc = Scene(pose, performer=perf, performer_vel=(-0.3, 0.0))
     vx, vy = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
     assert vx <= -0.3 + 1e-9 and math.hypot(vx, vy) <= P.max_speed + 1e-9
+    assert vy < -0.2  # holding, it also steps out of the line (head-on: to the left of the performer's travel)
     boxed = Scene(pose, performer=perf, performer_vel=(-0.3, 0.0), objects={"teammate1": (-0.6, 0.0)})
     vx, vy = _odometry_velocity(pose, drive_twist(boxed, Decision(None, 0.0, "hold"), P))
     assert vx >= -1e-9  # no closing on the teammate behind it
@@ -550,6 +552,40 @@ def test_a_performer_walking_on_at_a_holding_defender_never_touches_it_in_closed
             me[i] += vel[i] * dt
         closest = min(closest, math.dist(me, perf))
     assert closest > 2 * FIELD.robot_radius + 0.06, closest
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.08, -0.15], ids=["head-on", "left", "right"])
+def test_a_holding_defender_with_a_goal_frame_behind_it_steps_out_of_the_performers_way(offset):
+    """Closed loop as above, but 0.3 m behind the defender stands a goal's frame it cannot pass
+    (its position is held at x >= -0.3; the role does not know the frame is there): the performer
+    walks on at 0.25 m/s, along a line ``offset`` m beside the defender. Backing along the
+    performer's line of travel, the defender would be pinned and touched; holding, it steps out of
+    that line to its own side of it (head-on: the left of the performer's travel), and the bodies
+    never touch."""
+    dt, lag, tau = 0.05, 0.1, 0.25
+    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.2, offset]
+    seen, est_v, old, closest = [], (0.0, 0.0), None, math.inf
+    for k in range(260):
+        if perf[0] > -1.5:
+            perf[0] -= 0.25 * dt
+        seen.append((k * dt, tuple(perf)))
+        pe = [p for t, p in seen if t <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0][1]
+        if old is not None:
+            raw = ((pe[0] - old[0]) / dt, (pe[1] - old[1]) / dt)
+            est_v = tuple(v + dt / tau * (r - v) for v, r in zip(est_v, raw))
+        old = pe
+        pose = (me[0], me[1], 0.0)
+        sc = Scene(pose, performer=pe, performer_vel=est_v)
+        want = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
+        for i in range(2):
+            vel[i] += max(-dt, min(dt, want[i] - vel[i]))
+            me[i] += vel[i] * dt
+        if me[0] < -0.3:  # the frame stops it
+            me[0], vel[0] = -0.3, 0.0
+        closest = min(closest, math.dist(me, perf))
+    assert closest > 2 * FIELD.robot_radius + 0.06, closest
+    side = me[1] - offset
+    assert (side < -0.2) if offset >= 0.0 else (side > 0.2), me  # out of the line, to its own side
 
 
 def test_a_rolling_ball_is_met_not_kept_out_of():

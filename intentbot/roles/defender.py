@@ -42,7 +42,9 @@ before the rim), within ``slide_margin`` of the rim it only slides round, at mos
 faster than the body itself moves that way (a standing teammate: ``near_speed``; a performer
 running beside the defender can be overtaken, not only followed), it gives way to a body that
 comes at it (the performer does not know it is there: it moves off at least as fast as the body
-comes, into a resting ball's keep-out if need be, never into another body's), and inside the disc
+comes, into a resting ball's keep-out if need be, never into another body's; holding, with
+nothing to block, it also steps along the rim out of the body's line of travel, so that a body
+walking on passes it rather than driving it before it into a goal's frame), and inside the disc
 it backs out, never toward another body; the ball is kept out of only while it is at rest
 (:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block);
 a body in the straight way to the target is passed on its tangent, ``detour_margin`` outside the
@@ -404,8 +406,9 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     the left, a fixed side so it does not dither) at most ``near_speed`` plus the body's own
     speed in the direction it moves (:func:`bodies`), gives way to a body that comes at
     it there (moves off at least as fast as it comes, within ``max_speed``; a resting ball's
-    keep-out does not stop that, another body's does), and inside a disc it backs out (never
-    toward another body)."""
+    keep-out does not stop that, another body's does; holding (no target) it also moves along the
+    rim at up to ``near_speed`` out of the body's line of travel, :func:`_aside`), and inside a
+    disc it backs out (never toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
@@ -437,7 +440,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                     vx, vy = -ny * speed, nx * speed
             coming = min(params.max_speed, -(body_v[0] * nx + body_v[1] * ny))  # its own speed toward the defender
             if coming > 0.0:
-                gives.append((nx, ny, coming))
+                gives.append((nx, ny, coming, body_v))
                 away = -(vx * nx + vy * ny)
                 if coming > away:
                     # Give way: a body that comes at the defender (the performer does not know
@@ -459,26 +462,55 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
             cap = min(cap, params.near_speed + max(0.0, (bvx * vx + bvy * vy) / v))
     if v > cap:
         vx, vy = vx / v * cap, vy / v * cap
-    for nx, ny, coming in gives:
+    holding = decision.target_xy is None
+    for nx, ny, coming, body_v in gives:
         # The speed limits above scale the whole velocity; giving way keeps its share: the part
         # along the rim is what gives (within max_speed), and only while no body is closed on.
         away = -(vx * nx + vy * ny)
-        if away < coming - 1e-12:
-            tx, ty = vx + away * nx, vy + away * ny  # the part along the rim
-            t = math.hypot(tx, ty)
-            room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
-            k = min(1.0, room / t) if t > 1e-12 else 0.0
-            wx, wy = tx * k - coming * nx, ty * k - coming * ny
+        if away < coming - 1e-12 or holding:
+            if holding:
+                back = max(coming, away)  # backing out of the disc may be faster than the body comes
+                room = math.sqrt(max(params.max_speed ** 2 - back ** 2, 0.0))
+                # Nothing to block: it also steps out of the body's line of travel, along the
+                # rim to the side of that line it is on, so a body that walks on does not drive
+                # it before it (into a goal's frame or the field's end) but passes it.
+                ways = [(-back * nx + ux, -back * ny + uy) for ux, uy in
+                        _aside(nx, ny, body_v, min(room, params.near_speed))]
+                ways.append((-back * nx, -back * ny))
+            else:
+                room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
+                tx, ty = vx + away * nx, vy + away * ny  # the part along the rim
+                t = math.hypot(tx, ty)
+                k = min(1.0, room / t) if t > 1e-12 else 0.0
+                ways = [(tx * k - coming * nx, ty * k - coming * ny)]
             # A robot is given way to even into a resting ball's keep-out (a ball nudged is no
             # collision); never into another robot's.
-            if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim, robot in limits if robot):
-                vx, vy = wx, wy
+            for wx, wy in ways:
+                if all(wx * lx + wy * ly <= lim + 1e-12 for lx, ly, lim, robot in limits if robot):
+                    vx, vy = wx, wy
+                    break
     wz = 0.0
     if decision.heading is not None:
         err = _wrap(decision.heading - th)
         wz = max(-params.max_turn, min(params.max_turn, params.turn_gain * err))
     c, s = math.cos(th), math.sin(th)
     return Twist(c * vx + s * vy, -s * vx + c * vy, wz)  # odometry frame -> robot frame
+
+
+def _aside(nx: float, ny: float, body_v: XY, speed: float) -> list[XY]:
+    """The two velocities (m/s) of size ``speed`` along the rim of a body in direction (nx, ny)
+    from the defender (unit), the one that leads out of the body's line of travel (velocity
+    ``body_v``, m/s) first: the defender lies on one side of that line, and moves further to that
+    side. Head-on (within 1 deg of the line) the left of the body's travel comes first."""
+    t1, t2 = (-ny * speed, nx * speed), (ny * speed, -nx * speed)
+    # The defender relative to the body is (-nx, -ny); its side of the body's line of travel:
+    side = body_v[0] * -ny - body_v[1] * -nx  # cross(body_v, defender - body)
+    v = math.hypot(*body_v)
+    if v < 1e-9 or abs(side) <= math.sin(math.radians(1.0)) * v:
+        side = 1.0  # the left of the body's travel
+    lx, ly = -body_v[1], body_v[0]  # the left of the body's travel
+    first = t1 if (t1[0] * lx + t1[1] * ly) * side > 0 else t2
+    return [first, t2 if first is t1 else t1]
 
 
 def to_robot_frame(pose: tuple[float, float, float], p: XY) -> XY:
