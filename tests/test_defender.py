@@ -609,6 +609,36 @@ def test_a_rolling_ball_is_met_not_kept_out_of():
     assert targets[(0.45, 0.0)] <= P.standoff_min + 0.15 < P.standoff_max  # rolling: in the ball's way
 
 
+@pytest.mark.parametrize("way, kept", [((2.3, 0.4), True), ((0.0, 1.0), False)], ids=["toward-the-goal", "across"])
+def test_a_shot_inferred_stands_while_the_ball_rolls_toward_its_goal(way, kept):
+    """ShootYellow is named once, then only unknown for 4.5 s (longer than ``threat_memory_s``)
+    while the ball, seen in every frame, rolls at 0.3 m/s. Rolling toward the yellow goal the
+    defender keeps blocking the shot; rolling across (90 deg off the goal) the threat lapses as
+    before and it holds."""
+    clock = Clock()
+    role = DefenderRole(MOUNT, INTR, strategy="intention")
+    pose, goal, perf = (0.0, 0.0, 0.0), (3.5, 0.0), (1.5, 0.6)
+    role.set_pose(pose, clock.t)
+    n = math.hypot(*way)
+    vel = (0.3 * way[0] / n, 0.3 * way[1] / n)
+    t0 = clock.t
+    role.on_intention("ShootYellow", t0)
+    reasons = []
+    while clock.t - t0 < 4.5:
+        k = clock.t - t0
+        ball = (1.2 + vel[0] * k, -0.4 + vel[1] * k)
+        tracks = (_track("ball", 1, ball, pose, clock.t), _track("performer", 2, perf, pose, clock.t),
+                  _track("yellow_goal", 3, goal, pose, clock.t))
+        role.on_tracks(TrackFrame(clock.t, 1, 320, 240, tracks), clock.t)
+        if k > 0.0:
+            role.on_intention(None, clock.t)
+        role.set_pose(pose, clock.t)
+        reasons.append(role.tick(clock.t)[1].reason)
+        clock.t += 0.033
+    assert reasons[-1].startswith("ShootYellow" if kept else "hold: unknown"), reasons[-1]
+    assert P.threat_memory_s < 4.5
+
+
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():
     clock = Clock()
     arbiter = BaseArbiter(Limits(), clock=clock)

@@ -27,7 +27,9 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   (:func:`blocking_point`: a defender beside the ball gets ahead of it rather than racing it
   along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from
   the ball to that teammate (short of the teammate's keep-out); on a GoTo intention or unknown
-  it holds position and watches.
+  it holds position and watches. A shot or pass inferred stands through GoTo or unknown answers
+  for ``threat_memory_s``, and for as long as the ball is seen rolling toward its destination
+  (:func:`ball_heads_for`).
 * ``reactive``: what a robot without intention inference can do: it waits until the ball moves
   (speed above ``ball_moving``), extrapolates the ball's velocity and goes to the first point of
   the ball's path it can reach in time (:func:`intercept_point`).
@@ -117,6 +119,7 @@ class DefenderParams:
     near_speed: float = 0.4  # m/s: speed limit within the slide margin of a keep-out rim
     ball_moving: float = 0.25  # m/s: the reactive defender acts above this ball speed
     threat_memory_s: float = 3.0  # s: a shot or pass inferred is acted on this long through GoTo / unknown
+    threat_follow_deg: float = 30.0  # deg: ... and as long as the ball is seen rolling within this of its way there
     intercept_horizon_s: float = 3.0
     lost_after_s: float = 0.5
     search_turn_s: float = 1.5
@@ -334,6 +337,24 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
                        speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
     return Decision(keep_out(p, obstacles(scene, params, ball=rest), clearance(params)), heading, reason)
+
+
+def ball_heads_for(scene: Scene, threat: str, params: DefenderParams) -> bool:
+    """Whether the ball is seen rolling (at least ``ball_moving``) toward the destination of
+    ``threat`` (a shot's goal, a pass's teammate, as the defender knows it): its velocity within
+    ``threat_follow_deg`` of the direction from the ball to there. What the defender sees the
+    ball do then confirms the threat it inferred, whatever the inference says while the ball
+    rolls (the performer pushing a ball reads as GoToBall too)."""
+    dest_name = SHOT_GOALS.get(threat) or PASS_MATES.get(threat)
+    dest = scene.objects.get(dest_name) if dest_name else None
+    if dest is None or scene.ball is None or ball_at_rest(scene, params):
+        return False
+    dx, dy = dest[0] - scene.ball[0], dest[1] - scene.ball[1]
+    n, v = math.hypot(dx, dy), math.hypot(*scene.ball_vel)
+    if n < 1e-6:
+        return False
+    cos = (dx * scene.ball_vel[0] + dy * scene.ball_vel[1]) / (n * v)
+    return cos >= math.cos(math.radians(params.threat_follow_deg))
 
 
 def ball_at_rest(scene: Scene, params: DefenderParams) -> bool:
@@ -781,7 +802,9 @@ class DefenderRole:
     def on_intention(self, intention: str | None, now: float | None = None) -> None:
         """The performer's inferred intention (a module name, or None: unknown) at ``now`` (s,
         wall clock). A shot or pass is remembered: GoToBall rises during a shot too, so a GoTo or
-        unknown answer within ``threat_memory_s`` of a shot or pass keeps that threat."""
+        unknown answer within ``threat_memory_s`` of a shot or pass keeps that threat, and so does
+        any answer while the ball is seen rolling toward the threat's destination
+        (:func:`ball_heads_for`, checked each :meth:`tick`)."""
         import time
 
         now = time.time() if now is None else now
@@ -817,6 +840,10 @@ class DefenderRole:
                 self.last = self._search(sc, now - self._lost_since)
                 return drive_twist(sc, self.last, p), self.last
             self._lost_since = None
+            if (self._threat is not None and now - self._threat_at <= p.threat_memory_s
+                    and ball_heads_for(sc, self._threat, p)):
+                self._threat_at = now  # the ball goes where the threat said: it stands
+                self.intention = self._threat
             if not self.engaged:
                 self.last = Decision(None, _facing(sc), "waiting for the start, watching")
             else:
