@@ -803,7 +803,7 @@ class DefenderRole:
         """The performer's inferred intention (a module name, or None: unknown) at ``now`` (s,
         wall clock). A shot or pass is remembered: GoToBall rises during a shot too, so a GoTo or
         unknown answer within ``threat_memory_s`` of a shot or pass keeps that threat, and so does
-        any answer while the ball is seen rolling toward the threat's destination
+        every such answer while the ball is seen rolling toward the threat's destination
         (:func:`ball_heads_for`, checked each :meth:`tick`)."""
         import time
 
