@@ -525,19 +525,19 @@ def test_a_performer_coming_at_the_defender_is_given_way():
     assert tw.vx == 0.0 and tw.vy == 0.0  # a standing performer there: it holds
 
 
-@pytest.mark.parametrize("ball", [None, (-0.25, 0.0)], ids=["open", "resting-ball-behind"])
-def test_a_performer_walking_on_at_a_holding_defender_never_touches_it_in_closed_loop(ball):
-    """Closed loop (50 ms steps, the base's 1 m/s^2): the performer walks straight at a holding
-    defender at 0.3 m/s, unaware of it; the defender knows it 0.1 s late and its speed low-passed
-    as :class:`ObjectMemory` does (0.25 s). The defender gives way and the bodies never touch
-    (centres 0.42 m apart), also with its resting ball right behind it: a ball nudged is no
-    collision, so its keep-out does not pin the defender in the performer's way."""
+def _walk_at_holding_defender(speed: float, offset: float = 0.0, ball=None, frame_x: float | None = None,
+                              steps: int = 200):
+    """Closed loop (50 ms steps, the base's 1 m/s^2): the performer walks along -x at ``speed``
+    (m/s) from (1.2, ``offset``) at a holding defender at the origin, unaware of it; the defender
+    knows it 0.1 s late and its speed low-passed as :class:`ObjectMemory` does (0.25 s), with a
+    resting ``ball`` if given; a frame at x = ``frame_x`` (m), which the role does not know of,
+    stops the defender. Returns (the closest approach of the centres m, the defender's end point)."""
     dt, lag, tau = 0.05, 0.1, 0.25
-    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.2, 0.0]
+    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.2, offset]
     seen, est_v, old, closest = [], (0.0, 0.0), None, math.inf
-    for k in range(200):
+    for k in range(steps):
         if perf[0] > -1.5:
-            perf[0] -= 0.3 * dt
+            perf[0] -= speed * dt
         seen.append((k * dt, tuple(perf)))
         pe = [p for t, p in seen if t <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0][1]
         if old is not None:
@@ -550,39 +550,30 @@ def test_a_performer_walking_on_at_a_holding_defender_never_touches_it_in_closed
         for i in range(2):
             vel[i] += max(-dt, min(dt, want[i] - vel[i]))
             me[i] += vel[i] * dt
+        if frame_x is not None and me[0] < frame_x:
+            me[0], vel[0] = frame_x, 0.0
         closest = min(closest, math.dist(me, perf))
+    return closest, tuple(me)
+
+
+@pytest.mark.parametrize("ball", [None, (-0.25, 0.0)], ids=["open", "resting-ball-behind"])
+def test_a_performer_walking_on_at_a_holding_defender_never_touches_it_in_closed_loop(ball):
+    """The performer walks straight at a holding defender at 0.3 m/s (closed loop,
+    :func:`_walk_at_holding_defender`). The defender gives way and the bodies never touch
+    (centres 0.42 m apart), also with its resting ball right behind it: a ball nudged is no
+    collision, so its keep-out does not pin the defender in the performer's way."""
+    closest, _ = _walk_at_holding_defender(0.3, ball=ball)
     assert closest > 2 * FIELD.robot_radius + 0.06, closest
 
 
 @pytest.mark.parametrize("offset", [0.0, 0.08, -0.15], ids=["head-on", "left", "right"])
 def test_a_holding_defender_with_a_goal_frame_behind_it_steps_out_of_the_performers_way(offset):
     """Closed loop as above, but 0.3 m behind the defender stands a goal's frame it cannot pass
-    (its position is held at x >= -0.3; the role does not know the frame is there): the performer
-    walks on at 0.25 m/s, along a line ``offset`` m beside the defender. Backing along the
-    performer's line of travel, the defender would be pinned and touched; holding, it steps out of
-    that line to its own side of it (head-on: the left of the performer's travel), and the bodies
-    never touch."""
-    dt, lag, tau = 0.05, 0.1, 0.25
-    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.2, offset]
-    seen, est_v, old, closest = [], (0.0, 0.0), None, math.inf
-    for k in range(260):
-        if perf[0] > -1.5:
-            perf[0] -= 0.25 * dt
-        seen.append((k * dt, tuple(perf)))
-        pe = [p for t, p in seen if t <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0][1]
-        if old is not None:
-            raw = ((pe[0] - old[0]) / dt, (pe[1] - old[1]) / dt)
-            est_v = tuple(v + dt / tau * (r - v) for v, r in zip(est_v, raw))
-        old = pe
-        pose = (me[0], me[1], 0.0)
-        sc = Scene(pose, performer=pe, performer_vel=est_v)
-        want = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
-        for i in range(2):
-            vel[i] += max(-dt, min(dt, want[i] - vel[i]))
-            me[i] += vel[i] * dt
-        if me[0] < -0.3:  # the frame stops it
-            me[0], vel[0] = -0.3, 0.0
-        closest = min(closest, math.dist(me, perf))
+    (the role does not know the frame is there): the performer walks on at 0.25 m/s, along a line
+    ``offset`` m beside the defender. Backing along the performer's line of travel, the defender
+    would be pinned and touched; holding, it steps out of that line to its own side of it
+    (head-on: the left of the performer's travel), and the bodies never touch."""
+    closest, me = _walk_at_holding_defender(0.25, offset, frame_x=-0.3, steps=260)
     assert closest > 2 * FIELD.robot_radius + 0.06, closest
     side = me[1] - offset
     assert (side < -0.2) if offset >= 0.0 else (side > 0.2), me  # out of the line, to its own side
