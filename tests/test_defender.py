@@ -166,16 +166,50 @@ def test_driving_at_a_standing_performer_stops_short_of_it_in_closed_loop():
        mate=st.tuples(coord, coord), intention=st.sampled_from(["ShootBlue", "ShootYellow", "PassToTeammate1"]))
 def test_a_blocking_target_keeps_its_clearance_from_the_performer(me, ball, perf, mate, intention):
     """The target of a shot or pass is never inside a keep-out disc grown by the clearance the drive
-    needs to reach it (projected out; one disc at a time, as overlapping discs may leave no room)."""
-    sc = Scene((me[0], me[1], 0.0), ball=ball, performer=perf,
-               objects={"blue_goal": (-3.0, 0.0), "yellow_goal": (3.0, 0.0), "teammate1": mate})
+    needs to reach it (projected out; one disc at a time, as overlapping discs may leave no room),
+    and a shot's never nearer its goal than ``goal_margin``: with no such point it holds."""
+    goals = {"blue_goal": (-3.0, 0.0), "yellow_goal": (3.0, 0.0)}
+    sc = Scene((me[0], me[1], 0.0), ball=ball, performer=perf, objects={**goals, "teammate1": mate})
     d = decide("intention", intention, sc, P)
+    goal = goals.get({"ShootBlue": "blue_goal", "ShootYellow": "yellow_goal"}.get(intention, ""))
+    if goal is not None and d.target_xy is None:
+        assert d.reason.startswith(f"hold: {intention}"), d.reason
+        return
     assert d.target_xy is not None
+    if goal is not None:
+        assert math.dist(d.target_xy, goal) >= P.goal_margin - 1e-9
     discs = obstacles(sc, P, ball=True)
     grown = [(c, r + clearance(P)) for c, r in discs]
     if all(math.dist(a[0], b[0]) > a[1] + b[1] for i, a in enumerate(grown) for b in grown[i + 1:]):
         for c, r in grown:
             assert math.dist(d.target_xy, c) >= r - 1e-6
+
+
+@pytest.mark.parametrize("ball_x", [2.5, 2.72, 2.9], ids=["0.5-m", "0.28-m", "0.1-m"])
+def test_a_shot_whose_ball_is_by_its_goal_is_held_not_followed_into_the_mouth(ball_x):
+    """A shot's ball nearer its goal than the defender's body leaves room for (``goal_margin``
+    in front of the goal plus the ball's keep-out): following the ball would drive the defender
+    into the goal's frame, where the performer walking on after its ball meets it. It holds and
+    says why; a ball farther out is still blocked, ``goal_margin`` or more in front of the goal."""
+    goal = (3.0, 0.0)
+    sc = Scene((1.8, -0.8, 0.0), ball=(ball_x, -0.1), ball_vel=(0.4, 0.05), performer=(ball_x - 0.5, -0.2),
+               objects={"yellow_goal": goal})
+    d = decide("intention", "ShootYellow", sc, P)
+    assert d.target_xy is None and d.reason == "hold: ShootYellow, the ball too near yellow_goal to block", d
+    far = Scene(sc.pose, ball=(1.9, -0.1), ball_vel=(0.4, 0.0), performer=(1.4, -0.2), objects={"yellow_goal": goal})
+    d = decide("intention", "ShootYellow", far, P)
+    assert d.target_xy is not None and math.dist(d.target_xy, goal) >= P.goal_margin - 1e-9
+
+
+def test_a_holding_defender_steps_aside_no_faster_than_the_performer_closes():
+    """Holding, a performer inside the slide band that closes at only 0.03 m/s (a low-passed
+    velocity's noise, or a slow drift) moves the defender aside at no more than ``aside_gain``
+    times that, not at ``near_speed``."""
+    pose = (0.0, 0.0, 0.0)
+    sc = Scene(pose, performer=(0.65, 0.0), performer_vel=(-0.03, 0.0))
+    vx, vy = _odometry_velocity(pose, drive_twist(sc, Decision(None, 0.0, "hold"), P))
+    assert vx <= -0.03 + 1e-9
+    assert 0.0 < abs(vy) <= P.aside_gain * 0.03 + 1e-9, (vx, vy)
 
 
 @settings(max_examples=200, deadline=None)

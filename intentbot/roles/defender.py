@@ -117,6 +117,7 @@ class DefenderParams:
     detour_margin: float = 0.1  # m: a body in the way is passed this far outside its slide band
     brake_gain: float = 2.0  # (m/s) per m: closing speed on a body beyond the slide margin
     near_speed: float = 0.4  # m/s: speed limit within the slide margin of a keep-out rim
+    aside_gain: float = 2.0  # holding, a step out of a body's way is at most this times its closing speed
     ball_moving: float = 0.25  # m/s: the reactive defender acts above this ball speed
     threat_memory_s: float = 3.0  # s: a shot or pass inferred is acted on this long through GoTo / unknown
     threat_follow_deg: float = 30.0  # deg: ... and as long as the ball is seen rolling within this of its way there
@@ -128,7 +129,8 @@ class DefenderParams:
 
     def __post_init__(self):
         if not (self.max_speed > 0 and self.max_turn > 0 and 0 < self.standoff_min <= self.standoff_max
-                and self.brake_gain > 0 and 0 < self.near_speed and self.slide_margin >= 0):
+                and self.brake_gain > 0 and 0 < self.near_speed and self.slide_margin >= 0
+                and self.aside_gain >= 0 and self.goal_margin >= 0):
             raise ValueError(f"bad defender parameters: {self}")
 
 
@@ -328,6 +330,11 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         s_max = min(params.standoff_max, far - params.keepout_teammate - clearance(params))
     else:  # in front of the goal
         s_max = min(params.standoff_max, far - params.goal_margin)
+        if s_max < params.keepout_ball:
+            # No room between the ball and the goal's mouth for the defender's body: following the
+            # ball there drives it into the goal's frame, where the performer walking on after its
+            # ball meets it. The shot is lost; it holds (and steps out of the performer's way).
+            return Decision(None, heading, f"hold: {intention}, the ball too near {dest_name} to block")
     rest = ball_at_rest(scene, params)
     speed = params.ball_speed
     if not rest:  # a ball already under way toward the destination: at least its own speed along the line
@@ -336,7 +343,11 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
     p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05), params.max_speed,
                        speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
-    return Decision(keep_out(p, obstacles(scene, params, ball=rest), clearance(params)), heading, reason)
+    p = keep_out(p, obstacles(scene, params, ball=rest), clearance(params))
+    if what == "shot" and math.hypot(p[0] - dest[0], p[1] - dest[1]) < params.goal_margin:
+        # moved out of a body's keep-out into the goal's mouth: no block there either
+        return Decision(None, heading, f"hold: {intention}, no blocking point clear of {dest_name}")
+    return Decision(p, heading, reason)
 
 
 def ball_heads_for(scene: Scene, threat: str, params: DefenderParams) -> bool:
@@ -494,9 +505,10 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 room = math.sqrt(max(params.max_speed ** 2 - back ** 2, 0.0))
                 # Nothing to block: it also steps out of the body's line of travel, along the
                 # rim to the side of that line it is on, so a body that walks on does not drive
-                # it before it (into a goal's frame or the field's end) but passes it.
+                # it before it (into a goal's frame or the field's end) but passes it; at most
+                # aside_gain times its closing speed (a few cm/s of noise is no reason to slide).
                 ways = [(-back * nx + ux, -back * ny + uy) for ux, uy in
-                        _aside(nx, ny, body_v, min(room, params.near_speed))]
+                        _aside(nx, ny, body_v, min(room, params.near_speed, params.aside_gain * coming))]
                 ways.append((-back * nx, -back * ny))
             else:
                 room = math.sqrt(max(params.max_speed ** 2 - coming ** 2, 0.0))
