@@ -664,6 +664,36 @@ def test_a_shot_inferred_stands_while_the_ball_rolls_toward_its_goal(way, kept):
     assert P.threat_memory_s < 4.5
 
 
+def test_a_shot_lost_by_its_goal_stays_held_while_its_ball_rolls_and_is_decided_afresh_once_it_stops():
+    """ShootYellow named throughout; the ball rolls at 0.4 m/s toward the yellow goal to 0.5 m
+    in front of it (no room left to block), comes back out at 0.4 m/s to 1.1 m (room again), then
+    lies still. From the first "too near" on, the defender holds while the ball rolls (no
+    dithering between blocking and holding as the estimates cross the bound), and once the ball
+    lies still it decides afresh and blocks again."""
+    clock = Clock()
+    role = DefenderRole(MOUNT, INTR, strategy="intention")
+    pose, goal, perf = (0.0, 0.0, 0.0), (3.0, 0.0), (1.0, 0.7)
+    t0 = clock.t
+    phases = []
+    while clock.t - t0 < 6.0:
+        k = clock.t - t0
+        x = 1.6 + 0.4 * min(k, 2.25) - 0.4 * max(0.0, min(k, 3.75) - 2.25)  # out to 2.5 m, back to 1.9 m
+        tracks = (_track("ball", 1, (x, 0.0), pose, clock.t), _track("performer", 2, perf, pose, clock.t),
+                  _track("yellow_goal", 3, goal, pose, clock.t))
+        role.on_tracks(TrackFrame(clock.t, 1, 320, 240, tracks), clock.t)
+        role.on_intention("ShootYellow", clock.t)
+        role.set_pose(pose, clock.t)
+        phases.append((k, x, role.tick(clock.t)[1].reason))
+        clock.t += 0.033
+    lost = "hold: ShootYellow, the ball too near yellow_goal to block"
+    first = next(k for k, x, r in phases if r == lost)
+    assert 1.5 < first < 2.3, first  # the bound (goal_margin + keepout_ball = 0.72 m) crossed near 1.95 s
+    rolling = [(k, x, r) for k, x, r in phases if first <= k <= 3.75]
+    assert all(r == lost for k, x, r in rolling), [(round(k, 2), r) for k, x, r in rolling if r != lost][:3]
+    assert any(x < 3.0 - P.goal_margin - P.keepout_ball - 0.1 for k, x, r in rolling)  # room again, still held
+    assert phases[-1][2].startswith("ShootYellow: block"), phases[-1]  # at rest: decided afresh
+
+
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():
     clock = Clock()
     arbiter = BaseArbiter(Limits(), clock=clock)

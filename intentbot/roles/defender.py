@@ -330,11 +330,8 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         s_max = min(params.standoff_max, far - params.keepout_teammate - clearance(params))
     else:  # in front of the goal
         s_max = min(params.standoff_max, far - params.goal_margin)
-        if s_max < params.keepout_ball:
-            # No room between the ball and the goal's mouth for the defender's body: following the
-            # ball there drives it into the goal's frame, where the performer walking on after its
-            # ball meets it. The shot is lost; it holds (and steps out of the performer's way).
-            return Decision(None, heading, f"hold: {intention}, the ball too near {dest_name} to block")
+        if shot_lost(scene, intention, params):
+            return Decision(None, heading, lost_reason(intention))
     rest = ball_at_rest(scene, params)
     speed = params.ball_speed
     if not rest:  # a ball already under way toward the destination: at least its own speed along the line
@@ -348,6 +345,23 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         # moved out of a body's keep-out into the goal's mouth: no block there either
         return Decision(None, heading, f"hold: {intention}, no blocking point clear of {dest_name}")
     return Decision(p, heading, reason)
+
+
+def shot_lost(scene: Scene, intention: str | None, params: DefenderParams) -> bool:
+    """Whether a shot (``intention`` ShootBlue / ShootYellow) can no longer be blocked: its ball
+    is nearer the goal (as the defender knows both) than ``goal_margin`` plus ``keepout_ball``, so
+    no room is left between them for the defender's body. Following the ball there drives the
+    defender into the goal's mouth, where the performer walking on after its ball meets it; a
+    defender that holds instead (and steps out of the performer's way) stays clear."""
+    goal = scene.objects.get(SHOT_GOALS.get(intention, ""))
+    if goal is None or scene.ball is None:
+        return False
+    return math.hypot(goal[0] - scene.ball[0], goal[1] - scene.ball[1]) < params.goal_margin + params.keepout_ball
+
+
+def lost_reason(intention: str) -> str:
+    """The decision's reason while a shot is lost by its goal (:func:`shot_lost`)."""
+    return f"hold: {intention}, the ball too near {SHOT_GOALS[intention]} to block"
 
 
 def ball_heads_for(scene: Scene, threat: str, params: DefenderParams) -> bool:
@@ -760,6 +774,7 @@ class DefenderRole:
         self._lost_since: float | None = None
         self._threat: str | None = None
         self._threat_at = -math.inf
+        self._lost_shot: str | None = None  # a shot held as lost by its goal while its ball rolls
         self.last: Decision = Decision(None, None, "starting")
 
     def ready(self, now: float | None = None, facing_tol: float = 0.1) -> bool:
@@ -860,7 +875,16 @@ class DefenderRole:
                 self.last = Decision(None, _facing(sc), "waiting for the start, watching")
             else:
                 intention = self.oracle if self.strategy == "oracle" else self.intention
-                self.last = decide(self.strategy, intention, sc, p)
+                if self._lost_shot is not None and (self._lost_shot != intention or ball_at_rest(sc, p)):
+                    self._lost_shot = None  # another intention, or the ball stopped: decide afresh
+                if self._lost_shot is None and self.strategy != "reactive" and shot_lost(sc, intention, p):
+                    self._lost_shot = intention
+                if self._lost_shot is not None:
+                    # latched while that ball rolls: the estimates of a ball by the goal jitter
+                    # across the bound, and a defender must not dither between blocking and holding
+                    self.last = Decision(None, _facing(sc), lost_reason(intention))
+                else:
+                    self.last = decide(self.strategy, intention, sc, p)
             return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive" and ball_at_rest(sc, p)), self.last
 
     def _search(self, sc: Scene, lost_for: float) -> Decision:
