@@ -21,7 +21,8 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   told later, :meth:`DefenderRole.tell`; until then it holds as on unknown): on
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
   ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
-  goal): from the point of that segment nearest to the robot, the first it reaches
+  goal; a ball nearer the goal than that leaves room for is a lost shot, :func:`shot_lost`, and
+  it holds while that ball rolls): from the point of that segment nearest to the robot, the first it reaches
   ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own speed along the
   line, when it rolls faster) would, on a straight path clear of a resting ball's keep-out
   (:func:`blocking_point`: a defender beside the ball gets ahead of it rather than racing it
@@ -453,7 +454,8 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     speed in the direction it moves (:func:`bodies`), gives way to a body that comes at
     it there (moves off at least as fast as it comes, within ``max_speed``; a resting ball's
     keep-out does not stop that, another body's does; holding (no target) it also moves along the
-    rim at up to ``near_speed`` out of the body's line of travel, :func:`_aside`), and inside a
+    rim out of the body's line of travel, :func:`_aside`, at up to ``near_speed`` and
+    ``aside_gain`` times the body's closing speed), and inside a
     disc it backs out (never toward another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
