@@ -167,7 +167,8 @@ def test_driving_at_a_standing_performer_stops_short_of_it_in_closed_loop():
 def test_a_blocking_target_keeps_its_clearance_from_the_performer(me, ball, perf, mate, intention):
     """The target of a shot or pass is never inside a keep-out disc grown by the clearance the drive
     needs to reach it (projected out; one disc at a time, as overlapping discs may leave no room),
-    and a shot's never nearer its goal than ``goal_margin``: with no such point it holds."""
+    and a shot's never within the robot's radius of its goal (its body would reach into the
+    mouth): with no such point it holds."""
     goals = {"blue_goal": (-3.0, 0.0), "yellow_goal": (3.0, 0.0)}
     sc = Scene((me[0], me[1], 0.0), ball=ball, performer=perf, objects={**goals, "teammate1": mate})
     d = decide("intention", intention, sc, P)
@@ -177,7 +178,7 @@ def test_a_blocking_target_keeps_its_clearance_from_the_performer(me, ball, perf
         return
     assert d.target_xy is not None
     if goal is not None:
-        assert math.dist(d.target_xy, goal) >= P.goal_margin - 1e-9
+        assert math.dist(d.target_xy, goal) >= FIELD.robot_radius - 1e-9
     discs = obstacles(sc, P, ball=True)
     grown = [(c, r + clearance(P)) for c, r in discs]
     if all(math.dist(a[0], b[0]) > a[1] + b[1] for i, a in enumerate(grown) for b in grown[i + 1:]):
@@ -199,6 +200,12 @@ def test_a_shot_whose_ball_is_by_its_goal_is_held_not_followed_into_the_mouth(ba
     far = Scene(sc.pose, ball=(1.9, -0.1), ball_vel=(0.4, 0.0), performer=(1.4, -0.2), objects={"yellow_goal": goal})
     d = decide("intention", "ShootYellow", far, P)
     assert d.target_xy is not None and math.dist(d.target_xy, goal) >= P.goal_margin - 1e-9
+    # A defender behind the rolling ball races for the segment's far end, goal_margin in front
+    # of the goal (2.7, 0): still a block (a bound at goal_margin itself flickers with rounding).
+    race = Scene((1.5, -0.9, 0.0), ball=(1.7, 0.0), ball_vel=(0.5, 0.0), performer=(1.2, 0.3),
+                 objects={"yellow_goal": goal})
+    d = decide("intention", "ShootYellow", race, P)
+    assert d.target_xy is not None and math.dist(d.target_xy, (2.7, 0.0)) < 1e-6, d
 
 
 def test_a_holding_defender_steps_aside_no_faster_than_the_performer_closes():

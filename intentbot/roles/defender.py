@@ -22,7 +22,8 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
   ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
   goal; a ball nearer the goal than that leaves room for is a lost shot, :func:`shot_lost`, and
-  it holds while that ball rolls): from the point of that segment nearest to the robot, the first it reaches
+  it holds while that ball rolls; a target that a body's keep-out moves within the robot's
+  radius of the goal is none either): from the point of that segment nearest to the robot, the first it reaches
   ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own speed along the
   line, when it rolls faster) would, on a straight path clear of a resting ball's keep-out
   (:func:`blocking_point`: a defender beside the ball gets ahead of it rather than racing it
@@ -342,8 +343,9 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
                        speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
     p = keep_out(p, obstacles(scene, params, ball=rest), clearance(params))
-    if what == "shot" and math.hypot(p[0] - dest[0], p[1] - dest[1]) < params.goal_margin:
-        # moved out of a body's keep-out into the goal's mouth: no block there either
+    if what == "shot" and math.hypot(p[0] - dest[0], p[1] - dest[1]) < FIELD.robot_radius:
+        # moved out of a body's keep-out so far toward the goal that the defender's body would
+        # reach into its mouth: no block there either (moved less, it stays a block)
         return Decision(None, heading, f"hold: {intention}, no blocking point clear of {dest_name}")
     return Decision(p, heading, reason)
 
