@@ -23,11 +23,11 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
   goal; a ball nearer the goal than that leaves room for is a lost shot, :func:`shot_lost`, and
   it holds while that ball rolls; a target that a body's keep-out moves within the robot's
-  radius of the goal is none either): from the point of that segment nearest to the robot, the first it reaches
-  ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own speed along the
-  line, when it rolls faster) would, on a straight path clear of a resting ball's keep-out
-  (:func:`blocking_point`: a defender beside the ball gets ahead of it rather than racing it
-  along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from
+  radius of the goal is none either): from the point of that segment nearest to the robot, the
+  first it reaches ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own
+  speed along the line, when it rolls faster) would, on a straight path clear of a resting
+  ball's keep-out (:func:`blocking_point`: a defender beside the ball gets ahead of it rather
+  than racing it along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from
   the ball to that teammate (short of the teammate's keep-out); on a GoTo intention or unknown
   it holds position and watches. A shot or pass inferred stands through GoTo or unknown answers
   for ``threat_memory_s``, and for as long as the ball is seen rolling toward its destination
@@ -457,8 +457,8 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
     it there (moves off at least as fast as it comes, within ``max_speed``; a resting ball's
     keep-out does not stop that, another body's does; holding (no target) it also moves along the
     rim out of the body's line of travel, :func:`_aside`, at up to ``near_speed`` and
-    ``aside_gain`` times the body's closing speed), and inside a
-    disc it backs out (never toward another body)."""
+    ``aside_gain`` times the body's closing speed), and inside a disc it backs out (never toward
+    another body)."""
     x, y, th = scene.pose
     vx = vy = 0.0
     if decision.target_xy is not None:
