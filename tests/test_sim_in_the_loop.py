@@ -33,9 +33,20 @@ PY = sys.executable
 CFG = load_config()
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)
 def test_square_through_can_odometry_matches_ground_truth(can_channel):
-    run = run_square(CFG, channel=can_channel, side=1.0, speed=0.4, realtime_factor=3.0)
+    # The legs are timed in simulated seconds (3x real time) while the driver zeroes every wheel
+    # once its setpoints are 0.1 s old (wall clock): a host loop held up that long on a loaded
+    # machine stops the robot for part of a leg, which then is short (the driver doing its job).
+    # The square's shape is asserted on a run whose setpoints never expired (up to three runs);
+    # odometry against ground truth on every run.
+    for attempt in range(3):
+        run = run_square(CFG, channel=f"{can_channel}-{attempt}", side=1.0, speed=0.4, realtime_factor=3.0)
+        _assert_odometry_matches_truth(run)
+        if run.counters["driver"]["setpoints_expired"] == 0:
+            break
+    else:
+        pytest.fail("the host loop let the setpoints expire in three runs of three")
     sides = [leg for leg in run.legs if leg.name.startswith("side")]
     # It really drove a square: each side about 1 m long, ending near the start.
     corners = [run.start[:2]] + [leg.truth[:2] for leg in sides]
@@ -44,7 +55,10 @@ def test_square_through_can_odometry_matches_ground_truth(can_channel):
     turns = [leg for leg in run.legs if leg.name.startswith("turn")]
     assert all(abs(math.remainder(t.truth[2] - run.start[2] - (k + 1) * math.pi / 2, 2 * math.pi)) < 0.1
                for k, t in enumerate(turns))
-    # Odometry from the driver's encoder estimates against PyBullet, at the end and after every leg.
+
+
+def _assert_odometry_matches_truth(run) -> None:
+    """Odometry from the driver's encoder estimates against PyBullet, at the end and after every leg."""
     (ox, oy, oth), (tx, ty, tth) = run.odometry_path[-1], run.truth_path[-1]
     assert math.hypot(ox - tx, oy - ty) < 0.05
     assert abs(math.remainder(oth - tth, 2 * math.pi)) < math.radians(5)
