@@ -641,33 +641,41 @@ def test_a_rolling_ball_is_met_not_kept_out_of():
     assert targets[(0.45, 0.0)] <= P.standoff_min + 0.15 < P.standoff_max  # rolling: in the ball's way
 
 
+def _watch_a_shot(seconds: float, ball_at, intention_at, goal, perf):
+    """A standing defender at the origin facing +x, ticked every 33 ms for ``seconds`` (s) while
+    it sees, in every frame, the ball at ``ball_at(k)`` (field m, k: s from the start), the
+    performer standing at ``perf`` and the yellow goal at ``goal``, and is told
+    ``intention_at(k)``. Returns [(k, ball, the decision's reason)]."""
+    clock = Clock()
+    role = DefenderRole(MOUNT, INTR, strategy="intention")
+    pose = (0.0, 0.0, 0.0)
+    role.set_pose(pose, clock.t)
+    t0, out = clock.t, []
+    while clock.t - t0 < seconds:
+        k = clock.t - t0
+        ball = ball_at(k)
+        tracks = (_track("ball", 1, ball, pose, clock.t), _track("performer", 2, perf, pose, clock.t),
+                  _track("yellow_goal", 3, goal, pose, clock.t))
+        role.on_intention(intention_at(k), clock.t)
+        role.on_tracks(TrackFrame(clock.t, 1, 320, 240, tracks), clock.t)
+        role.set_pose(pose, clock.t)
+        out.append((k, ball, role.tick(clock.t)[1].reason))
+        clock.t += 0.033
+    return out
+
+
 @pytest.mark.parametrize("way, kept", [((2.3, 0.4), True), ((0.0, 1.0), False)], ids=["toward-the-goal", "across"])
 def test_a_shot_inferred_stands_while_the_ball_rolls_toward_its_goal(way, kept):
     """ShootYellow is named once, then only unknown for 4.5 s (longer than ``threat_memory_s``)
     while the ball, seen in every frame, rolls at 0.3 m/s. Rolling toward the yellow goal the
     defender keeps blocking the shot; rolling across (90 deg off the goal) the threat lapses as
     before and it holds."""
-    clock = Clock()
-    role = DefenderRole(MOUNT, INTR, strategy="intention")
-    pose, goal, perf = (0.0, 0.0, 0.0), (3.5, 0.0), (1.5, 0.6)
-    role.set_pose(pose, clock.t)
     n = math.hypot(*way)
     vel = (0.3 * way[0] / n, 0.3 * way[1] / n)
-    t0 = clock.t
-    role.on_intention("ShootYellow", t0)
-    reasons = []
-    while clock.t - t0 < 4.5:
-        k = clock.t - t0
-        ball = (1.2 + vel[0] * k, -0.4 + vel[1] * k)
-        tracks = (_track("ball", 1, ball, pose, clock.t), _track("performer", 2, perf, pose, clock.t),
-                  _track("yellow_goal", 3, goal, pose, clock.t))
-        role.on_tracks(TrackFrame(clock.t, 1, 320, 240, tracks), clock.t)
-        if k > 0.0:
-            role.on_intention(None, clock.t)
-        role.set_pose(pose, clock.t)
-        reasons.append(role.tick(clock.t)[1].reason)
-        clock.t += 0.033
-    assert reasons[-1].startswith("ShootYellow" if kept else "hold: unknown"), reasons[-1]
+    seen = _watch_a_shot(4.5, lambda k: (1.2 + vel[0] * k, -0.4 + vel[1] * k),
+                         lambda k: "ShootYellow" if k == 0.0 else None, goal=(3.5, 0.0), perf=(1.5, 0.6))
+    reason = seen[-1][2]
+    assert reason.startswith("ShootYellow" if kept else "hold: unknown"), reason
     assert P.threat_memory_s < 4.5
 
 
@@ -677,21 +685,11 @@ def test_a_shot_lost_by_its_goal_stays_held_while_its_ball_rolls_and_is_decided_
     lies still. From the first "too near" on, the defender holds while the ball rolls (no
     dithering between blocking and holding as the estimates cross the bound), and once the ball
     lies still it decides afresh and blocks again."""
-    clock = Clock()
-    role = DefenderRole(MOUNT, INTR, strategy="intention")
-    pose, goal, perf = (0.0, 0.0, 0.0), (3.0, 0.0), (1.0, 0.7)
-    t0 = clock.t
-    phases = []
-    while clock.t - t0 < 6.0:
-        k = clock.t - t0
-        x = 1.6 + 0.4 * min(k, 2.25) - 0.4 * max(0.0, min(k, 3.75) - 2.25)  # out to 2.5 m, back to 1.9 m
-        tracks = (_track("ball", 1, (x, 0.0), pose, clock.t), _track("performer", 2, perf, pose, clock.t),
-                  _track("yellow_goal", 3, goal, pose, clock.t))
-        role.on_tracks(TrackFrame(clock.t, 1, 320, 240, tracks), clock.t)
-        role.on_intention("ShootYellow", clock.t)
-        role.set_pose(pose, clock.t)
-        phases.append((k, x, role.tick(clock.t)[1].reason))
-        clock.t += 0.033
+    def ball_at(k):  # out to 2.5 m, back to 1.9 m
+        return 1.6 + 0.4 * min(k, 2.25) - 0.4 * max(0.0, min(k, 3.75) - 2.25), 0.0
+
+    phases = [(k, b[0], r) for k, b, r in _watch_a_shot(6.0, ball_at, lambda k: "ShootYellow", goal=(3.0, 0.0),
+                                                         perf=(1.0, 0.7))]
     lost = "hold: ShootYellow, the ball too near yellow_goal to block"
     first = next(k for k, x, r in phases if r == lost)
     assert 1.5 < first < 2.3, first  # the bound (goal_margin + keepout_ball = 0.72 m) crossed near 1.95 s
