@@ -98,6 +98,7 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
                                        "detection_px", "drop_rate")},
             "task_done": r.task_done, "duration_s": round(r.duration_s, 3),
             "evidence_share": r.performers[0].evidence_share if r.performers else None,
+            "observer_gap_m": r.observer_gap_m, "observer_gap_to": r.observer_gap_to,
             "final": {m: r.methods[m].final for m in r.methods},
             "success": {m: r.methods[m].success for m in r.methods},
             "time_to_correct_s": {m: r.methods[m].time_to_correct_s for m in r.methods},
@@ -201,6 +202,10 @@ def _print(doc: dict) -> None:
         print(f"{s['name']:<16} {s['trials']:>6} {100 * v['rate']:>5.0f}% [{100 * v['ci95'][0]:>3.0f},{100 * v['ci95'][1]:>4.0f}] "
               f"{100 * t['rate']:>9.0f}% {cell('learned'):>8} {cell('smooth'):>7} {cell('waypoints'):>7} {cell('still'):>6} "
               f"{cell('wander'):>7} {ov_cell:>11} {nh_cell:>9} {td_cell['done']:>9} {td_cell['not_done']:>8}")
+    ob = [s["observer"] for s in doc["scenarios"] if s.get("observer")]
+    gaps = [o["min_gap_m"] for o in ob if o["min_gap_m"] is not None]
+    print(f"the observer touched another body in {sum(o['contacts'] for o in ob)} of {sum(s['trials'] for s in doc['scenarios'])} "
+          f"demonstrations (smallest gap {min(gaps) if gaps else '-'} m, surface to surface)")
     print(f"Brier (value): {doc['brier']['value']}, (transition): {doc['brier']['transition']}; probabilities "
           f"{doc['probability_source']}")
     print("confusion (value), truth -> {answer: count}:")

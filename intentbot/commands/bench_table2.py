@@ -53,7 +53,20 @@ def summarise(name: str, truth: str, trials: list, phased: bool = False) -> dict
             sl = [r.switch_latency_s for r in rs if r.switch_latency_s is not None]
             methods[m]["median_switch_latency_s"] = round(statistics.median(sl), 3) if sl else None
     done = sum(p.task_done for p in perf)
-    return {"name": name, "truth": truth, "trials": len(perf), "methods": methods, "task_completed": done}
+    return {"name": name, "truth": truth, "trials": len(perf), "methods": methods, "task_completed": done,
+            "observer": observer_clearance(trials)}
+
+
+def observer_clearance(trials: list) -> dict:
+    """How near the watching observer came to the other bodies over ``trials`` (TrialResults):
+    ``contacts`` (trials in which it touched one: gap at or below
+    :data:`intentbot.experiments.scenario.CONTACT_M`), ``min_gap_m`` (the smallest gap, m,
+    surface to surface) and ``median_min_gap_m`` (the median of each trial's smallest gap)."""
+    from intentbot.experiments.scenario import CONTACT_M
+
+    gaps = [t.observer_gap_m for t in trials if getattr(t, "observer_gap_m", None) is not None]
+    return {"contacts": sum(g <= CONTACT_M for g in gaps), "min_gap_m": round(min(gaps), 4) if gaps else None,
+            "median_min_gap_m": round(statistics.median(gaps), 4) if gaps else None}
 
 
 def scenario_truth(sc) -> str:

@@ -653,6 +653,32 @@ class TrialResult:
     series: dict | None = None  # t, V, g per method, intention per method (when recorded)
     dropped: dict = field(default_factory=dict)
     performers: list[PerformerResult] = field(default_factory=list)
+    #: The smallest gap (m) between the observer's body and any other body (every robot, each
+    #: teammate, the ball) over the trial, surface to surface, from the simulator's ground truth
+    #: (scoring only: :func:`body_gap`); at or below :data:`CONTACT_M` the observer touched it.
+    observer_gap_m: float | None = None
+    #: The body of that smallest gap ("performer", "teammate1", "ball", ...).
+    observer_gap_to: str | None = None
+
+
+#: A gap (m, surface to surface) at or below this is a contact: the bodies touch (the physics
+#: keeps rigid bodies from overlapping, so touching bodies read a few mm apart at most).
+CONTACT_M = 0.01
+
+
+def body_gap(state, robot: str = "observer") -> tuple[float, str] | None:
+    """The smallest surface-to-surface gap (m) between ``robot``'s body and any other body of
+    ``state`` (a :class:`sim_backend.state.WorldState`: every other robot, each teammate, the
+    ball), and which body; None when there is no other body. Ground truth, for scoring only."""
+    me = state.robots.get(robot)
+    if me is None:
+        return None
+    f = state.field
+    others = [(name, (p.x, p.y), f.robot_radius) for name, p in state.robots.items() if name != robot]
+    others += [(name, xy, f.teammate_radius) for name, xy in state.teammates.items()]
+    others.append(("ball", state.ball, f.ball_radius))
+    gaps = [(math.hypot(xy[0] - me.x, xy[1] - me.y) - r - f.robot_radius, name) for name, xy, r in others]
+    return min(gaps) if gaps else None
 
 
 def expected_answer(truth: str) -> str | None:
@@ -835,10 +861,14 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     last_est = [{m: None for m in methods} for _ in specs]
     series = {"t": [], "V": {n: [] for n in modules.names}, "g": {n: [] for n in modules.names},
               "intention": {"value": [], "transition": []}} if record else None
+    closest: tuple[float, str] | None = None  # the observer's smallest gap to a body (scoring only)
     try:
         for i in range(n_frames):
             state = world.snapshot()
             t = world.time
+            gap = body_gap(state)
+            if gap is not None and (closest is None or gap < closest):
+                closest = gap
             for k in range(len(specs)):
                 pose = state.robots[robots[k]]
                 if start_xy[k] is None:
@@ -917,7 +947,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     dropped = {"value": dict(engine.dropped), "transition": dict(baseline.dropped)}
     all_times = [x for ts in times for x in ts]
     return TrialResult(scenario.name, scenario.truth, seed, max(all_times) if all_times else 0.0, results[0].task_done,
-                       results[0].methods, series, dropped, results)
+                       results[0].methods, series, dropped, results,
+                       round(closest[0], 4) if closest else None, closest[1] if closest else None)
 
 
 def believed_estimate(now, last, t: float, hold_s: float):
