@@ -444,6 +444,12 @@ class PerformerViewEstimator:
         estimate."""
         return self._pos
 
+    @property
+    def velocity(self) -> tuple[float, float] | None:
+        """The performer's velocity over the ground (m/s, observer frame; the observer's own
+        motion taken out), smoothed as the heading is; None before it has moved."""
+        return self._vel if self._stamp is not None and self._dt is not None else None
+
     def advance(self, d) -> None:
         """The observer moved by ``d`` (:class:`inference.memory.Displacement`) since the last
         call: the kept position, velocity and heading are re-expressed in its new frame."""

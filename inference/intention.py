@@ -693,7 +693,7 @@ class IntentionEngine:
     def _performer_point(self, t: Track, others=()) -> tuple[float, float]:
         """A performer's floor point (observer frame, m). Cut by the image border its width is
         not its size: the range is kept from the memory (the last sighting not cut, moved by the
-        observer's motion) and only the bearing is new. Partly hidden by a nearer object (a ball
+        observer's motion), no farther than the cut width ranges it, and only the bearing is new. Partly hidden by a nearer object (a ball
         in front of it, a teammate; ``others``: the frame's tracks) its width is cut too: it is
         ranged by its lowest row on the floor instead (:func:`hidden_body_point`); so is a
         sliver of a body (``SLIVER_WIDTH``) whatever hides it."""
@@ -712,7 +712,10 @@ class IntentionEngine:
         if e is None or t.track_id not in self._whole:
             return p  # never seen whole: the width's range is all there is (watching needs the bearing)
         b = math.atan2(p[1] - 0.0, p[0] - self.mount.forward)
-        r = math.hypot(e.x - self.mount.forward, e.y)
+        # The cut width still bounds the range: the whole body is at least that wide, so it is
+        # no farther than its cut width ranges it (a performer that drives up to the observer
+        # fills the image, cut on both sides, nearer than it was last seen whole).
+        r = min(math.hypot(e.x - self.mount.forward, e.y), math.hypot(p[0] - self.mount.forward, p[1]))
         return self.mount.forward + r * math.cos(b), r * math.sin(b)
 
     def _remember(self, frame: TrackFrame) -> dict[str, tuple[float, float]]:

@@ -7,10 +7,20 @@ candidate modules' objects. Output: a robot-frame body twist (vx, vy m/s, wz rad
 Rules, in order:
 
 1. **Keep clear**: any body the observer remembers (performers, teammates, the ball) nearer than
-   ``clearance_m`` (centre to centre) pushes the observer straight away from it, at most
-   ``max_speed``; the observer never drives toward anything. It knows no wall, so translation is
-   kept on a leash: it never strays more than ``leash_m`` (by its own odometry) from where it
-   started, which keeps it off the walls it started clear of.
+   ``clearance_m`` (centre to centre) pushes the observer straight away from it, harder the
+   nearer it is, at ``max_speed`` from ``brace_m`` in; the observer never drives toward
+   anything. A performer does not know the observer is there: one that comes at it (its
+   velocity over the ground, :attr:`inference.estimation.PerformerViewEstimator.velocity`,
+   toward the observer) is kept clear of by where it will pass nearest within ``lookahead_s``
+   (the observer standing): the nearer that point, the faster the observer steps out of its
+   line of travel, square to it and to the side it is on, at up to ``escape_speed``, so that
+   the performer passes rather than drives the observer before it; one whose way passes
+   farther than ``clearance_m`` is no reason to move. It knows no
+   wall, so translation is kept on a leash: it never strays more than ``leash_m`` (by its own
+   odometry) from where it started, which keeps it off the walls it started clear of; at the
+   leash it still slides along it, and only a body nearer than ``brace_m`` is escaped past the
+   leash, up to ``escape_leash_m`` (a wall is a risk, a robot that drives into the observer a
+   certainty).
 2. **Performer in view**: keep it there, and keep in view with it as many of the leading
    candidates' objects as fit in the field of view less ``margin_rad`` each side (the farthest
    from the performer dropped first). No turn while everything wanted is already in that window
@@ -70,12 +80,15 @@ class WatchController:
     """See the module docstring. ``hfov``: the observer's horizontal field of view (rad);
     ``max_turn`` (rad/s), ``max_speed`` (m/s): bounds; ``gain``: turn rate per rad of error;
     ``lost_s``: a performer unseen this long while its remembered bearing is in front is not
-    there any more: sweep."""
+    there any more: sweep; ``escape_speed`` (m/s, at least ``max_speed``): the bound while
+    keeping clear of a body that comes at the observer or is nearer than ``brace_m``."""
 
     def __init__(self, hfov: float, max_turn: float = 1.2, gain: float = 2.5, margin_rad: float = 0.15,
                  sweep_rate: float = 1.2, clearance_m: float = 0.75, max_speed: float = 0.25,
                  leash_m: float = 0.5, lost_s: float = 1.0, centre_deadband: float = math.radians(10.0),
-                 search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0):
+                 search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0,
+                 brace_m: float = 0.55, escape_leash_m: float = 1.0, escape_speed: float = 0.5,
+                 lookahead_s: float = 1.0):
         self.hfov = float(hfov)
         self.max_turn, self.gain, self.margin = float(max_turn), float(gain), float(margin_rad)
         self.sweep_rate = float(sweep_rate)
@@ -84,6 +97,9 @@ class WatchController:
         self.centre_deadband = float(centre_deadband)
         self.search_delay_s = float(search_delay_s)
         self.body_radius_m, self.hidden_s = float(body_radius_m), float(hidden_s)
+        self.brace_m, self.escape_leash_m = float(brace_m), max(float(escape_leash_m), float(leash_m))
+        self.escape_speed = max(float(escape_speed), self.max_speed)
+        self.lookahead_s = float(lookahead_s)
         self._unseen_s = 0.0
         self._dt = 0.0
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
@@ -115,6 +131,10 @@ class WatchController:
         self.moved(self._last if ego is None else ego, dt)
         focus: list[str] = []
         ahead: tuple[float, ...] = ()
+        # Every tracked performer's velocity over the ground (m/s, observer frame), for keeping
+        # clear of one that comes at the observer.
+        velocities = {f"performer:{tid}": v for tid, r in engine.robots.items()
+                      if (v := getattr(r.estimator, "velocity", None)) is not None}
         if estimates:
             est = min(estimates, key=lambda e: e.track_id)
             for name in est.candidates[:candidates]:
@@ -128,7 +148,7 @@ class WatchController:
                 ahead = self.ahead_bearings(robot.estimator)
                 if engine.came_to_rest(est.track_id):
                     ahead = self.ahead_bearings(robot.estimator, (REACH_AHEAD_M,)) + ahead
-        return self.command(engine.memory, tuple(focus), ahead).twist
+        return self.command(engine.memory, tuple(focus), ahead, velocities).twist
 
     @staticmethod
     def ahead_bearings(estimator, distances: tuple[float, ...] = (1.0, 2.0)) -> tuple[float, ...]:
@@ -141,10 +161,12 @@ class WatchController:
             return ()
         return tuple(math.atan2(p[1] + d * math.sin(h), p[0] + d * math.cos(h)) for d in distances)
 
-    def command(self, memory: ObjectMemory, focus: tuple[str, ...] = (), ahead: tuple[float, ...] = ()) -> WatchDecision:
-        """The twist for now from the memory and the leading candidates' objects ``focus``, and
-        the bearings ``ahead`` of the performer (rad) to frame with it while some object is
-        still unknown."""
+    def command(self, memory: ObjectMemory, focus: tuple[str, ...] = (), ahead: tuple[float, ...] = (),
+                velocities: dict[str, tuple[float, float]] | None = None) -> WatchDecision:
+        """The twist for now from the memory and the leading candidates' objects ``focus``, the
+        bearings ``ahead`` of the performer (rad) to frame with it while some object is still
+        unknown, and ``velocities`` (memory key -> m/s over the ground, observer frame) of the
+        bodies that move."""
         perf = [(k, e) for k, e in memory.entries.items() if k.startswith("performer")]
         wz, mode, target = 0.0, "sweep", None
         step = None  # sideways step (vx, vy) around a body hiding the performer
@@ -180,7 +202,7 @@ class WatchController:
         else:
             self._unseen_s = 0.0
         wz = _clamp(wz, self.max_turn)
-        vx, vy = self._keep_clear(memory)
+        vx, vy = self._keep_clear(memory, velocities or {})
         if step is not None and vx == 0.0 and vy == 0.0:
             vx, vy = self._leashed(*step)
         self._last = EgoMotion(vx, vy, wz)
@@ -210,11 +232,16 @@ class WatchController:
         b = e.bearing
         return -side * math.sin(b) * self.max_speed, side * math.cos(b) * self.max_speed
 
-    def _leashed(self, vx: float, vy: float) -> tuple[float, float]:
-        """(vx, vy) unless it takes the observer farther than ``leash_m`` from home."""
-        hx, hy = self._home
-        if math.hypot(hx, hy) >= self.leash_m and (vx * -hx + vy * -hy) > 0.0:
-            return 0.0, 0.0
+    def _leashed(self, vx: float, vy: float, leash: float | None = None) -> tuple[float, float]:
+        """(vx, vy) unless it takes the observer farther than ``leash`` (default ``leash_m``) from
+        home; at the leash the part along its rim is kept (the observer still slides round)."""
+        leash = self.leash_m if leash is None else leash
+        hx, hy = self._home  # the observer relative to home is (-hx, -hy)
+        r = math.hypot(hx, hy)
+        if r >= leash and (vx * -hx + vy * -hy) > 0.0:
+            ux, uy = -hx / r, -hy / r
+            o = vx * ux + vy * uy
+            return vx - o * ux, vy - o * uy
         return vx, vy
 
     def _fit(self, perf_b: float, others: list[float]) -> list[float]:
@@ -229,20 +256,53 @@ class WatchController:
                 out.append(b)
         return out
 
-    def _keep_clear(self, memory: ObjectMemory) -> tuple[float, float]:
+    def _keep_clear(self, memory: ObjectMemory, velocities: dict[str, tuple[float, float]]) -> tuple[float, float]:
+        """The translation (vx, vy m/s, robot frame) that keeps clear of every remembered body
+        (rule 1 of the module docstring); (0, 0) when none is near."""
         vx = vy = 0.0
+        inner = min(self.brace_m, self.clearance_m - 1e-6)
+        braced = escaping = False
+
+        def push(d: float) -> float:  # 0 at the clearance, 1 from the brace in
+            return min(1.0, (self.clearance_m - d) / (self.clearance_m - inner)) if d < self.clearance_m else 0.0
+
         for k, e in memory.entries.items():
             if not (k.startswith("performer") or k in BODIES):
                 continue
             d = e.distance
-            if d <= 1e-6 or d >= self.clearance_m:
+            if d <= 1e-6:
                 continue
-            push = (self.clearance_m - d) / self.clearance_m
-            vx -= push * e.x / d
-            vy -= push * e.y / d
+            # Where it stands: straight away from it.
+            a = push(d)
+            vx, vy = vx - e.x / d * a, vy - e.y / d * a
+            braced = braced or d <= inner
+            bvx, bvy = velocities.get(k, (0.0, 0.0))
+            v2 = bvx * bvx + bvy * bvy
+            if v2 < 1e-6:
+                continue
+            # Where it will pass: the nearest it comes to the observer (standing) within
+            # lookahead_s on its way, which says how urgently to step aside.
+            t = min(self.lookahead_s, max(0.0, -(e.x * bvx + e.y * bvy) / v2))
+            if t <= 0.0:
+                continue  # it moves away
+            px, py = e.x + bvx * t, e.y + bvy * t
+            dp = math.hypot(px, py)
+            a = push(dp)
+            if a <= 0.0:
+                continue
+            # Out of its line of travel, square to it, on the side of it the observer is on
+            # (head-on: its left): backing away from a body that keeps coming only delays it.
+            v = math.sqrt(v2)
+            side = bvx * -e.y - bvy * -e.x  # cross(its velocity, observer - body)
+            sign = -1.0 if side < -1e-3 * v else 1.0
+            vx, vy = vx - bvy / v * sign * a, vy + bvx / v * sign * a
+            escaping = True
+            braced = braced or dp <= inner
         n = math.hypot(vx, vy)
         if n <= 1e-9:
             return 0.0, 0.0
-        vx, vy = vx / n * self.max_speed * min(1.0, n), vy / n * self.max_speed * min(1.0, n)
-        # The leash: no translation that takes the observer farther than leash_m from home.
-        return self._leashed(vx, vy)
+        top = self.escape_speed if escaping or braced else self.max_speed
+        vx, vy = vx / n * top * min(1.0, n), vy / n * top * min(1.0, n)
+        # The leash: no translation that takes the observer farther than leash_m from home,
+        # except away from a body already braced for (up to escape_leash_m).
+        return self._leashed(vx, vy, self.escape_leash_m if braced else self.leash_m)

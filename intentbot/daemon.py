@@ -561,7 +561,8 @@ class Daemon:
         intr = self.cfg.intrinsics()
         self.watcher = WatchController(2.0 * math.atan2(intr.width / 2.0, intr.fx),
                                        max_turn=min(1.2, self.limits.watch_max_angular),
-                                       max_speed=self.limits.watch_max_linear)
+                                       max_speed=min(0.25, self.limits.watch_max_linear),
+                                       escape_speed=self.limits.watch_max_linear)
         self._watch_stamp = None
 
         def on_step(engine, estimates, frame):

@@ -73,14 +73,14 @@ class Limits:
     watch_gain: float = 2.0  # rad/s of turn per rad of bearing
     watch_max_angular: float = 1.5  # rad/s
     watch_deadband: float = 0.03  # rad: no hunting around the centre
-    watch_max_linear: float = 0.25  # m/s: the watching controller's keep-clear translation
+    watch_max_linear: float = 0.5  # m/s: the watching controller's translation (its escape from a robot coming at it)
 
     @staticmethod
     def from_config(cfg) -> "Limits":
         """From a :class:`robot.config.Config` (its ``base`` section)."""
         return Limits(max_linear=cfg.base.max_linear_speed, max_angular=cfg.base.max_angular_speed,
                       watch_max_angular=min(1.5, cfg.base.max_angular_speed),
-                      watch_max_linear=min(0.25, cfg.base.max_linear_speed))
+                      watch_max_linear=min(0.5, cfg.base.max_linear_speed))
 
 
 @dataclass(frozen=True)

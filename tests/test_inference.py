@@ -691,3 +691,27 @@ def test_a_robot_beside_a_rolling_ball_or_near_a_dribbled_one_does_not_take_it(m
     eng = engine_with((0.0, 0.0), (3.3, 0.0))
     play(eng, rolling((2.0, 0.0), (1.0, 0.0)), standing((3.3, 0.0)), seconds=1.0)
     assert play(eng, standing((3.0, 0.0)), standing((3.3, 0.0)), seconds=1.0) == 1
+
+
+def test_a_performer_cut_by_the_image_border_is_no_farther_than_its_cut_width_ranges_it(modules):
+    """A performer seen whole, then so near that the image cuts it on both sides: the range kept
+    from its last whole sighting is too far (it came nearer); the cut width bounds it, since the
+    whole body is at least that wide. A cut box narrower than it was keeps the last range."""
+    from robot.observation import Visibility
+
+    eng = IntentionEngine(modules)
+    for i in range(10):  # whole, centred, 60 px wide
+        eng.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, width=60.0, bottom=200.0),)))
+    far = eng.memory.get("performer:1").distance
+    # cut on both sides of the image: 320 px of it show, more than 5 times the whole width
+    eng.step(TrackFrame(10 / 30.0, 10, 320, 240, (_perf(1, width=320.0, bottom=239.0, visibility=Visibility.PARTIAL),)))
+    near = eng.memory.get("performer:1").distance
+    assert near < 0.3 * far, (far, near)
+    # cut by one side, narrower than a whole body there: its last range, its new bearing
+    eng2 = IntentionEngine(modules)
+    for i in range(10):
+        eng2.step(TrackFrame(i / 30.0, i, 320, 240, (_perf(1, width=60.0, bottom=200.0),)))
+    before = eng2.memory.get("performer:1").distance
+    eng2.step(TrackFrame(10 / 30.0, 10, 320, 240, (_perf(1, u=10.0, width=20.0, bottom=200.0, visibility=Visibility.PARTIAL),)))
+    e = eng2.memory.get("performer:1")
+    assert e.distance == pytest.approx(before, rel=0.05) and e.bearing > 0.3

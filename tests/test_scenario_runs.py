@@ -201,3 +201,39 @@ def test_the_answer_for_a_performer_out_of_view_is_the_last_belief_while_remembe
     assert believed_estimate(None, last, 11.9, 10.0) is last  # out of view: what it still believes
     assert believed_estimate(None, last, 12.1, 10.0) is None  # forgotten: unknown
     assert believed_estimate(None, None, 1.0, 10.0) is None
+
+
+def test_body_gap_is_surface_to_surface_and_names_the_nearest_body():
+    from intentbot.experiments.scenario import body_gap
+
+    f = FieldSpec()
+    s = WorldState(robots={"observer": Pose2D(0.0, 0.0), "performer": Pose2D(1.0, 0.0)}, ball=(0.0, 0.5),
+                   teammates={"teammate1": (-2.0, 0.0)})
+    gap, name = body_gap(s)
+    assert name == "ball" and gap == pytest.approx(0.5 - f.ball_radius - f.robot_radius)
+    s = WorldState(robots={"observer": Pose2D(0.0, 0.0), "performer": Pose2D(2 * f.robot_radius, 0.0)}, ball=(0.0, 3.0),
+                   teammates={})
+    assert body_gap(s) == (pytest.approx(0.0), "performer")
+    assert body_gap(s, "nobody") is None
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 0.15])
+def test_a_performer_that_drives_at_the_watching_observer_passes_it_without_a_touch(modules, offset_m):
+    """A performer that does not know the observer is there drives along a straight line through
+    where the observer stands (head-on, and a little to one side), at 0.45 m/s: the observer
+    keeps watching it and steps out of its way; the performer never touches it (the simulator's
+    ground truth). Before the observer stepped aside by where the performer would pass, it
+    backed away on its leash and was driven into in both."""
+    from intentbot.experiments.scenario import CONTACT_M
+
+    sc = scenario_from_dict({
+        "name": "drives_at_the_observer", "truth": "GoToYellow", "duration_s": 9.0,
+        "performer": {"controller": "waypoints", "speed": 0.45, "waypoints": [[2.6, offset_m, 0.0]],
+                      "start": {"x": -1.2, "y": offset_m, "heading_deg": 0.0}},
+        "ball": {"start": {"x": -1.0, "y": -1.3}},
+        "observer": {"start": {"x": 0.8, "y": 0.0, "heading_deg": 180.0}},
+        "teammate1": {"start": {"x": -2.0, "y": 1.3}}, "teammate2": {"start": {"x": -2.0, "y": -1.3}},
+        "noise": {"detection_px": 1.0, "drop_rate": 0.0}})
+    r = run_trial(sc, 1, modules=modules)
+    assert r.observer_gap_m is not None and r.observer_gap_m > CONTACT_M + 0.05, (r.observer_gap_m, r.observer_gap_to)
+    assert r.duration_s > 8.0  # it watched the whole pass

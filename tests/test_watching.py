@@ -52,15 +52,64 @@ def test_performer_and_candidate_objects_are_framed_together():
 
 
 def test_keeps_clear_of_a_body_that_comes_near_and_stays_on_its_leash():
-    w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5)
-    m = _mem(performer_1=(0.4, 0.0))
+    w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5, brace_m=0.55)
+    m = _mem(performer_1=(0.65, 0.0))  # inside the clearance, not yet braced for
     d = w.command(m)
     assert d.twist.vx < 0.0 and math.hypot(d.twist.vx, d.twist.vy) <= 0.25 + 1e-9
     for _ in range(200):  # back away for a while: the leash stops it
         w.moved(d.twist, 0.05)
         d = w.command(m)
-    assert d.twist.vx == 0.0 and d.twist.vy == 0.0
+    assert d.twist.vx == pytest.approx(0.0) and d.twist.vy == pytest.approx(0.0)
     assert math.hypot(*w._home) <= 0.5 + 0.25 * 0.05 + 1e-9
+
+
+def test_a_body_nearer_than_the_brace_is_escaped_past_the_leash_but_only_so_far():
+    w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5, brace_m=0.55, escape_leash_m=1.0,
+                        escape_speed=0.5)
+    m = _mem(performer_1=(0.45, 0.0))
+    d = w.command(m)
+    assert d.twist.vx == pytest.approx(-0.5) and d.twist.vy == pytest.approx(0.0)  # full escape speed, straight away
+    for _ in range(200):
+        w.moved(d.twist, 0.05)
+        d = w.command(m)
+    assert 0.5 < math.hypot(*w._home) <= 1.0 + 0.5 * 0.05 + 1e-9
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_a_performer_that_comes_at_the_observer_is_stepped_aside_from_early_and_fast(side):
+    """A performer 1.1 m ahead driving at the observer at 0.5 m/s (it does not know the observer
+    is there), a little to one side of the observer: outside the clearance of a body standing
+    there, but near enough on its way: the observer steps out of its line of travel, square to
+    it, to the side it is already on; nearer, faster than it watches, and inside the clearance
+    it also backs away."""
+    w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, escape_speed=0.5, lookahead_s=1.0)
+    m = _mem(performer_1=(1.1, -0.1 * side))  # the observer lies to the +side of the performer's way
+    assert w.command(m).twist.vx == 0.0 and w.command(m).twist.vy == 0.0  # standing: too far to mind
+    d = w.command(m, velocities={"performer:1": (-0.5, 0.0)})
+    assert d.twist.vx == pytest.approx(0.0) and d.twist.vy * side > 0.0  # square to its way
+    slow = abs(d.twist.vy)
+    # nearer (still outside the standing clearance): faster, beyond the watching bound
+    m = _mem(performer_1=(0.8, -0.1 * side))
+    d = w.command(m, velocities={"performer:1": (-0.5, 0.0)})
+    assert d.twist.vy * side > 0.0 and 0.25 < math.hypot(d.twist.vx, d.twist.vy) <= 0.5 + 1e-9
+    assert abs(d.twist.vy) > slow
+    # inside the clearance it also backs away from where the performer is
+    m = _mem(performer_1=(0.6, -0.1 * side))
+    d = w.command(m, velocities={"performer:1": (-0.5, 0.0)})
+    assert d.twist.vx < 0.0 and d.twist.vy * side > 0.0
+    # head-on: to the left of its way (the observer's right as it faces the performer)
+    d = w.command(_mem(performer_1=(1.0, 0.0)), velocities={"performer:1": (-0.5, 0.0)})
+    assert d.twist.vy < 0.0
+    # one that drives away is no reason to move
+    d = w.command(_mem(performer_1=(1.1, -0.1 * side)), velocities={"performer:1": (0.5, 0.0)})
+    assert d.twist.vx == 0.0 and d.twist.vy == 0.0
+
+
+def test_at_its_leash_the_observer_still_slides_along_it():
+    w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+    w.moved(EgoMotion(-0.5, 0.0, 0.0), 1.0)  # 0.5 m behind home: at the leash
+    vx, vy = w._leashed(-0.2, 0.2)
+    assert vx == pytest.approx(0.0, abs=1e-9) and vy == pytest.approx(0.2)
 
 
 class _Estimator:
