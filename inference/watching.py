@@ -34,9 +34,10 @@ Rules, in order:
 4. **Lost behind a nearer body**: a performer lost where a remembered body nearer to the
    observer (a teammate, another performer) covers its bearing (their angular half-widths, from
    ``body_radius_m``, overlap) is looked for around that body: the observer turns toward it and
-   steps sideways, to the side the performer was on, at ``max_speed`` (on its leash, behind
-   keeping clear), for up to ``hidden_s``; parallax moves the nearer body across the image
-   faster than the farther performer.
+   steps sideways, to the side the performer was moving to across the line of sight (else the
+   side it was on), at ``max_speed`` (on its leash; together with keeping clear, never toward
+   a body inside the clearance), for up to ``hidden_s``; parallax moves the nearer body across
+   the image faster than the farther performer.
 5. **Never seen, or not where remembered**: after ``search_delay_s`` (a performer in the image
    may not have a confirmed track yet), sweep, turning at ``sweep_rate`` toward the side it was
    last seen on (else left).
@@ -53,6 +54,9 @@ BODIES = ("ball", "teammate1", "teammate2")
 #: Memory keys of the bodies that may hide a performer (besides every other performer; the ball
 #: is too small to hide a robot).
 SCREENS = ("teammate1", "teammate2")
+#: A hidden performer moving across the line of sight at least this fast (m/s) is looked for on
+#: the side it moves to (it comes out there), not the side it was last seen on.
+CROSSING_MPS = 0.05
 #: A performer that came and stopped has what it came to within reach: the floor point this far
 #: (m) ahead of it (a robot's radius, a ball's, and a little) is framed first.
 REACH_AHEAD_M = 0.35
@@ -187,7 +191,7 @@ class WatchController:
                         target = (min(got) + max(got)) / 2.0
                 wz = 0.0 if target is None else self.gain * target
                 self._sweep_sign = 1.0 if p.bearing >= 0.0 else -1.0
-            elif p.age <= self.hidden_s and (step := self._around(memory, key, p)) is not None:
+            elif p.age <= self.hidden_s and (step := self._around(memory, key, p, (velocities or {}).get(key))) is not None:
                 mode, target = "look_around", p.bearing
                 wz = self.gain * p.bearing
             elif p.age <= self.lost_s or abs(p.bearing) > self.hfov / 4.0:
@@ -203,15 +207,24 @@ class WatchController:
             self._unseen_s = 0.0
         wz = _clamp(wz, self.max_turn)
         vx, vy = self._keep_clear(memory, velocities or {})
-        if step is not None and vx == 0.0 and vy == 0.0:
-            vx, vy = self._leashed(*step)
+        if step is not None:
+            # The step round a hiding body goes on while keeping clear (which it only yields to:
+            # no part of it toward a body inside the clearance), within max_speed of the two.
+            # Each part is on its leash already.
+            sx, sy = self._leashed(*self._clear_of(memory, *step))
+            tx, ty = vx + sx, vy + sy
+            n, top = math.hypot(tx, ty), max(self.max_speed, math.hypot(vx, vy))
+            vx, vy = (tx / n * top, ty / n * top) if n > top else (tx, ty)
         self._last = EgoMotion(vx, vy, wz)
         self.last = WatchDecision(self._last, mode, target)
         return self.last
 
-    def _around(self, memory: ObjectMemory, key: str, p) -> tuple[float, float] | None:
+    def _around(self, memory: ObjectMemory, key: str, p, velocity: tuple[float, float] | None = None) -> tuple[float, float] | None:
         """The sideways step (vx, vy m/s, robot frame) that looks around the nearest remembered
-        body covering the lost performer ``p`` (memory key ``key``), or None when none does."""
+        body covering the lost performer ``p`` (memory key ``key``), or None when none does. It
+        steps to the side the performer was last seen moving to across the line of sight
+        (``velocity``, m/s over the ground, observer frame; at least :data:`CROSSING_MPS`), else
+        to the side of the body it was on."""
         def half(d: float) -> float:
             return math.asin(min(1.0, self.body_radius_m / d)) if d > 1e-6 else math.pi / 2.0
 
@@ -228,9 +241,26 @@ class WatchController:
         if best is None:
             return None
         _, e, gap = best
-        side = 1.0 if gap >= 0.0 else -1.0  # the side of the body the performer was on
         b = e.bearing
+        side = 1.0 if gap >= 0.0 else -1.0  # the side of the body the performer was on
+        if velocity is not None:
+            across = -velocity[0] * math.sin(b) + velocity[1] * math.cos(b)  # + : to the left
+            if abs(across) >= CROSSING_MPS:
+                side = 1.0 if across > 0.0 else -1.0  # where it will come out
         return -side * math.sin(b) * self.max_speed, side * math.cos(b) * self.max_speed
+
+    def _clear_of(self, memory: ObjectMemory, vx: float, vy: float) -> tuple[float, float]:
+        """(vx, vy) without its part toward any remembered body nearer than ``clearance_m``."""
+        for k, e in memory.entries.items():
+            if not (k.startswith("performer") or k in BODIES):
+                continue
+            d = e.distance
+            if 1e-6 < d < self.clearance_m:
+                nx, ny = e.x / d, e.y / d
+                toward = vx * nx + vy * ny
+                if toward > 0.0:
+                    vx, vy = vx - toward * nx, vy - toward * ny
+        return vx, vy
 
     def _leashed(self, vx: float, vy: float, leash: float | None = None) -> tuple[float, float]:
         """(vx, vy) unless it takes the observer farther than ``leash`` (default ``leash_m``) from

@@ -152,6 +152,15 @@ def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
         assert math.hypot(*w._home) >= 0.5
         d = w.command(m)
         assert d.mode == "look_around" and d.twist.vy == 0.0
+    # seen moving across the line of sight, it is looked for where it comes out: the side it
+    # moves to, though it was last seen on the other side of the teammate
+    for vy_perf, sign in ((0.2, 1.0), (-0.2, -1.0)):
+        w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+        m = _mem(performer_1=(4.0, -0.15 * sign), teammate2=(1.3, 0.0))
+        m.advance(ZERO, 0.1)
+        m.observe("teammate2", 1.3, 0.0)
+        d = w.command(m, velocities={"performer:1": (0.0, vy_perf)})
+        assert d.mode == "look_around" and d.twist.vy * sign > 0.0
     # nothing covers its bearing: reacquire, no step
     w = WatchController(HFOV)
     m = _mem(performer_1=(4.0, 1.5), teammate2=(1.3, 0.0))
