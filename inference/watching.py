@@ -15,12 +15,11 @@ Rules, in order:
    (the observer standing): the nearer that point, the faster the observer steps out of its
    line of travel, square to it and to the side it is on, at up to ``escape_speed``, so that
    the performer passes rather than drives the observer before it; one whose way passes
-   farther than ``clearance_m`` is no reason to move. It knows no
-   wall, so translation is kept on a leash: it never strays more than ``leash_m`` (by its own
-   odometry) from where it started, which keeps it off the walls it started clear of; at the
-   leash it still slides along it, and only a body nearer than ``brace_m`` is escaped past the
-   leash, up to ``escape_leash_m`` (a wall is a risk, a robot that drives into the observer a
-   certainty).
+   farther than ``clearance_m`` is no reason to move. It knows no wall, so translation is kept
+   on a leash: it never strays more than ``leash_m`` (by its own odometry) from where it
+   started, which keeps it off the walls it started clear of; at the leash it still slides
+   along it, and only a body nearer than ``brace_m`` is escaped past the leash, up to
+   ``escape_leash_m`` (a wall is a risk, a robot that drives into the observer a certainty).
 2. **Performer in view**: keep it there, and keep in view with it as many of the leading
    candidates' objects as fit in the field of view less ``margin_rad`` each side (the farthest
    from the performer dropped first). No turn while everything wanted is already in that window
