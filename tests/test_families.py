@@ -81,7 +81,8 @@ def test_a_small_families_run_writes_everything_and_its_tomls_rerun(tmp_path, ca
     assert doc["brier"]["value"] is not None and 0.0 <= doc["brier"]["value"] <= 2.0
     for s in doc["scenarios"]:  # how near the watching observer came to the other bodies
         ob = s["observer"]
-        assert set(ob) == {"contacts", "min_gap_m", "median_min_gap_m"} and ob["contacts"] in (0, 1)
+        assert set(ob) == {"trials", "contacts", "min_gap_m", "median_min_gap_m"} and ob["trials"] == 1
+        assert ob["contacts"] in (0, 1)
         d = next(d for d in doc["demonstrations"] if d["family"] == s["name"])
         assert d["observer_gap_m"] == ob["min_gap_m"] and d["observer_gap_to"]
         assert ob["contacts"] == (d["observer_gap_m"] <= 0.01)

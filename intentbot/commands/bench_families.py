@@ -202,10 +202,9 @@ def _print(doc: dict) -> None:
         print(f"{s['name']:<16} {s['trials']:>6} {100 * v['rate']:>5.0f}% [{100 * v['ci95'][0]:>3.0f},{100 * v['ci95'][1]:>4.0f}] "
               f"{100 * t['rate']:>9.0f}% {cell('learned'):>8} {cell('smooth'):>7} {cell('waypoints'):>7} {cell('still'):>6} "
               f"{cell('wander'):>7} {ov_cell:>11} {nh_cell:>9} {td_cell['done']:>9} {td_cell['not_done']:>8}")
-    ob = [s["observer"] for s in doc["scenarios"] if s.get("observer")]
-    gaps = [o["min_gap_m"] for o in ob if o["min_gap_m"] is not None]
-    print(f"the observer touched another body in {sum(o['contacts'] for o in ob)} of {sum(s['trials'] for s in doc['scenarios'])} "
-          f"demonstrations (smallest gap {min(gaps) if gaps else '-'} m, surface to surface)")
+    from intentbot.commands.bench_table2 import contacts_line
+
+    print(contacts_line(doc, "demonstrations"))
     print(f"Brier (value): {doc['brier']['value']}, (transition): {doc['brier']['transition']}; probabilities "
           f"{doc['probability_source']}")
     print("confusion (value), truth -> {answer: count}:")

@@ -59,14 +59,24 @@ def summarise(name: str, truth: str, trials: list, phased: bool = False) -> dict
 
 def observer_clearance(trials: list) -> dict:
     """How near the watching observer came to the other bodies over ``trials`` (TrialResults):
-    ``contacts`` (trials in which it touched one: gap at or below
+    ``trials`` (those measured), ``contacts`` (trials in which it touched one: gap at or below
     :data:`intentbot.experiments.scenario.CONTACT_M`), ``min_gap_m`` (the smallest gap, m,
     surface to surface) and ``median_min_gap_m`` (the median of each trial's smallest gap)."""
     from intentbot.experiments.scenario import CONTACT_M
 
     gaps = [t.observer_gap_m for t in trials if getattr(t, "observer_gap_m", None) is not None]
-    return {"contacts": sum(g <= CONTACT_M for g in gaps), "min_gap_m": round(min(gaps), 4) if gaps else None,
+    return {"trials": len(gaps), "contacts": sum(g <= CONTACT_M for g in gaps), "min_gap_m": round(min(gaps), 4) if gaps else None,
             "median_min_gap_m": round(statistics.median(gaps), 4) if gaps else None}
+
+
+def contacts_line(doc: dict, what: str = "trials") -> str:
+    """One line of a results document (``doc["scenarios"]``, each with :func:`observer_clearance`'s
+    ``observer``): in how many trials the watching observer touched another body."""
+    ob = [s["observer"] for s in doc["scenarios"] if s.get("observer")]
+    gaps = [o["min_gap_m"] for o in ob if o["min_gap_m"] is not None]
+    return (f"the observer touched another body in {sum(o['contacts'] for o in ob)} of "
+            f"{sum(o['trials'] for o in ob)} {what} (smallest gap {min(gaps) if gaps else '-'} m, "
+            f"surface to surface)")
 
 
 def scenario_truth(sc) -> str:
@@ -246,6 +256,7 @@ def _print(doc: dict) -> None:
               f"{(f'{ttc:.2f}' if ttc is not None else '-'):>9} {(f'{tfm:.2f}' if tfm is not None else '-'):>6} "
               f"{v['stability']:>5.2f} {100 * t['rate']:>9.0f}% "
               f"[{100 * t['ci95'][0]:>3.0f}, {100 * t['ci95'][1]:>3.0f}]")
+    print(contacts_line(doc))
 
 
 def _run_table2(args) -> int:
