@@ -447,7 +447,8 @@ class PerformerViewEstimator:
     @property
     def velocity(self) -> tuple[float, float] | None:
         """The performer's velocity over the ground (m/s, observer frame; the observer's own
-        motion taken out), smoothed as the heading is; None before it has moved."""
+        motion taken out), smoothed as the heading is, as of its last estimate; None before its
+        second estimate."""
         return self._vel if self._stamp is not None and self._dt is not None else None
 
     def advance(self, d) -> None:

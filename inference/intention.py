@@ -693,10 +693,11 @@ class IntentionEngine:
     def _performer_point(self, t: Track, others=()) -> tuple[float, float]:
         """A performer's floor point (observer frame, m). Cut by the image border its width is
         not its size: the range is kept from the memory (the last sighting not cut, moved by the
-        observer's motion), no farther than the cut width ranges it, and only the bearing is new. Partly hidden by a nearer object (a ball
-        in front of it, a teammate; ``others``: the frame's tracks) its width is cut too: it is
-        ranged by its lowest row on the floor instead (:func:`hidden_body_point`); so is a
-        sliver of a body (``SLIVER_WIDTH``) whatever hides it."""
+        observer's motion), no farther than the cut width ranges it, and only the bearing is
+        new. Partly hidden by a nearer object (a ball in front of it, a teammate; ``others``: the
+        frame's tracks) its width is cut too: it is ranged by its lowest row on the floor instead
+        (:func:`hidden_body_point`); so is a sliver of a body (``SLIVER_WIDTH``) whatever hides
+        it."""
         left, right = t.u - t.width / 2.0, t.u + t.width / 2.0
         if t.visibility != Visibility.PARTIAL or (left > _EDGE_PX and right < self.intr.width - 1 - _EDGE_PX):
             self._whole.add(t.track_id)

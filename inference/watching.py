@@ -305,7 +305,8 @@ class WatchController:
             a = push(d)
             vx, vy = vx - e.x / d * a, vy - e.y / d * a
             braced = braced or d <= inner
-            bvx, bvy = velocities.get(k, (0.0, 0.0))
+            # A performer's velocity is as of its last sighting: only a fresh one says where it goes.
+            bvx, bvy = velocities.get(k, (0.0, 0.0)) if e.age <= self.lost_s else (0.0, 0.0)
             v2 = bvx * bvx + bvy * bvy
             if v2 < 1e-6:
                 continue
