@@ -85,7 +85,9 @@ def test_a_small_families_run_writes_everything_and_its_tomls_rerun(tmp_path, ca
         assert ob["contacts"] in (0, 1)
         d = next(d for d in doc["demonstrations"] if d["family"] == s["name"])
         assert d["observer_gap_m"] == ob["min_gap_m"] and d["observer_gap_to"]
-        assert ob["contacts"] == (d["observer_gap_m"] <= 0.01)
+        from intentbot.experiments.scenario import CONTACT_M
+
+        assert ob["contacts"] == (d["observer_gap_m"] <= CONTACT_M)
     for s in doc["scenarios"]:  # right answers split by whether the performer did its task
         if s["name"] == "none":
             assert "by_task_done" not in s

@@ -64,8 +64,9 @@ def observer_clearance(trials: list) -> dict:
     surface to surface) and ``median_min_gap_m`` (the median of each trial's smallest gap)."""
     from intentbot.experiments.scenario import CONTACT_M
 
-    gaps = [t.observer_gap_m for t in trials if getattr(t, "observer_gap_m", None) is not None]
-    return {"trials": len(gaps), "contacts": sum(g <= CONTACT_M for g in gaps), "min_gap_m": round(min(gaps), 4) if gaps else None,
+    gaps = [t.observer_gap_m for t in trials if t.observer_gap_m is not None]
+    return {"trials": len(gaps), "contacts": sum(g <= CONTACT_M for g in gaps),
+            "min_gap_m": round(min(gaps), 4) if gaps else None,
             "median_min_gap_m": round(statistics.median(gaps), 4) if gaps else None}
 
 
