@@ -137,10 +137,10 @@ def run_square(cfg=None, *, channel: str | None = None, side: float = 1.0, speed
             sample()
             leg.odometry = run.odometry_path[-1]
             leg.truth = run.truth_path[-1]
-        motors.set_wheel_velocities([0.0] * geom.wheel_count)
         t_end = world.time + 0.3
-        while world.time < t_end:
-            time.sleep(0.01)
+        while world.time < t_end:  # stopping: zero is refreshed too, as any setpoint must be
+            motors.set_wheel_velocities([0.0] * geom.wheel_count)
+            time.sleep(0.01 / max(realtime_factor, 1.0))
         sample()
         run.counters = {"driver": motors.counters, "nodes": dict(node_bus.counters), "runner": dict(runner.counters)}
         return run
