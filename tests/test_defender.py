@@ -641,13 +641,13 @@ def test_a_rolling_ball_is_met_not_kept_out_of():
     assert targets[(0.45, 0.0)] <= P.standoff_min + 0.15 < P.standoff_max  # rolling: in the ball's way
 
 
-def _watch_a_shot(seconds: float, ball_at, intention_at, goal, perf):
+def _watch_a_shot(seconds: float, ball_at, intention_at, goal, perf, strategy: str = "intention"):
     """A standing defender at the origin facing +x, ticked every 33 ms for ``seconds`` (s) while
     it sees, in every frame, the ball at ``ball_at(k)`` (field m, k: s from the start), the
     performer standing at ``perf`` and the yellow goal at ``goal``, and is told
     ``intention_at(k)``. Returns [(k, ball, the decision's reason)]."""
     clock = Clock()
-    role = DefenderRole(MOUNT, INTR, strategy="intention")
+    role = DefenderRole(MOUNT, INTR, strategy=strategy)
     pose = (0.0, 0.0, 0.0)
     role.set_pose(pose, clock.t)
     t0, out = clock.t, []
@@ -697,6 +697,23 @@ def test_a_shot_lost_by_its_goal_stays_held_while_its_ball_rolls_and_is_decided_
     assert all(r == lost for k, x, r in rolling), [(round(k, 2), r) for k, x, r in rolling if r != lost][:3]
     assert any(x < 3.0 - P.goal_margin - P.keepout_ball - 0.1 for k, x, r in rolling)  # room again, still held
     assert phases[-1][2].startswith("ShootYellow: block"), phases[-1]  # at rest: decided afresh
+
+
+def test_the_reactive_defender_holds_for_a_ball_rolling_by_a_goal_until_it_stops():
+    """The reactive strategy knows no intention, but it knows the goals: the ball rolls at
+    0.4 m/s toward the yellow goal to 0.5 m in front of it, then lies still. It intercepts while
+    there is room between ball and goal, holds from the first "too near" on while the ball
+    rolls (it does not follow the ball into the goal's mouth, where the performer walking on
+    after it meets the defender), and watches once the ball lies still."""
+    phases = _watch_a_shot(4.5, lambda k: (1.6 + 0.4 * min(k, 2.25), 0.0), lambda k: None, goal=(3.0, 0.0),
+                           perf=(1.0, 0.7), strategy="reactive")
+    lost = "reactive: hold, the ball too near yellow_goal to block"
+    assert any(r.startswith("reactive: intercept") for k, b, r in phases)
+    first = next(k for k, b, r in phases if r == lost)
+    assert 1.4 < first < 2.3, first  # the bound (goal_margin + keepout_ball = 0.72 m) crossed near 1.95 s
+    rolling = [r for k, b, r in phases if first <= k <= 2.25]
+    assert all(r == lost for r in rolling), rolling
+    assert phases[-1][2] == "reactive: ball at rest, watching", phases[-1]
 
 
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():

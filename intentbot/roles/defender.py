@@ -34,7 +34,8 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   (:func:`ball_heads_for`).
 * ``reactive``: what a robot without intention inference can do: it waits until the ball moves
   (speed above ``ball_moving``), extrapolates the ball's velocity and goes to the first point of
-  the ball's path it can reach in time (:func:`intercept_point`).
+  the ball's path it can reach in time (:func:`intercept_point`); a rolling ball by either goal
+  (:func:`shot_lost`) it holds for as the other strategies do for the shot they block.
 * ``still``: never moves.
 
 The motion (:func:`drive_twist`, pure): translate toward the target (omni base: in any direction)
@@ -362,8 +363,11 @@ def shot_lost(scene: Scene, intention: str | None, params: DefenderParams) -> bo
     return math.hypot(goal[0] - scene.ball[0], goal[1] - scene.ball[1]) < params.goal_margin + params.keepout_ball
 
 
-def lost_reason(intention: str) -> str:
-    """The decision's reason while a shot is lost by its goal (:func:`shot_lost`)."""
+def lost_reason(intention: str, reactive: bool = False) -> str:
+    """The decision's reason while a shot is lost by its goal (:func:`shot_lost`); ``reactive``:
+    the reactive strategy's, which names the goal, not an intention."""
+    if reactive:
+        return f"reactive: hold, the ball too near {SHOT_GOALS[intention]} to block"
     return f"hold: {intention}, the ball too near {SHOT_GOALS[intention]} to block"
 
 
@@ -879,14 +883,18 @@ class DefenderRole:
                 self.last = Decision(None, _facing(sc), "waiting for the start, watching")
             else:
                 intention = self.oracle if self.strategy == "oracle" else self.intention
-                if self._lost_shot is not None and (self._lost_shot != intention or ball_at_rest(sc, p)):
+                reactive = self.strategy == "reactive"
+                if self._lost_shot is not None and ((not reactive and self._lost_shot != intention) or ball_at_rest(sc, p)):
                     self._lost_shot = None  # another intention, or the ball stopped: decide afresh
-                if self._lost_shot is None and self.strategy != "reactive" and shot_lost(sc, intention, p):
-                    self._lost_shot = intention
+                if self._lost_shot is None:
+                    # The reactive strategy knows no intention, but it knows the goals: a rolling
+                    # ball by either is one it cannot get between any more.
+                    shots = (s for s in SHOT_GOALS if not ball_at_rest(sc, p)) if reactive else (intention,)
+                    self._lost_shot = next((s for s in shots if shot_lost(sc, s, p)), None)
                 if self._lost_shot is not None:
                     # latched while that ball rolls: the estimates of a ball by the goal jitter
                     # across the bound, and a defender must not dither between blocking and holding
-                    self.last = Decision(None, _facing(sc), lost_reason(intention))
+                    self.last = Decision(None, _facing(sc), lost_reason(self._lost_shot, reactive))
                 else:
                     self.last = decide(self.strategy, intention, sc, p)
             return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive" and ball_at_rest(sc, p)), self.last
