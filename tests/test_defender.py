@@ -699,21 +699,37 @@ def test_a_shot_lost_by_its_goal_stays_held_while_its_ball_rolls_and_is_decided_
     assert phases[-1][2].startswith("ShootYellow: block"), phases[-1]  # at rest: decided afresh
 
 
-def test_the_reactive_defender_holds_for_a_ball_rolling_by_a_goal_until_it_stops():
-    """The reactive strategy knows no intention, but it knows the goals: the ball rolls at
-    0.4 m/s toward the yellow goal to 0.5 m in front of it, then lies still. It intercepts while
-    there is room between ball and goal, holds from the first "too near" on while the ball
-    rolls (it does not follow the ball into the goal's mouth, where the performer walking on
-    after it meets the defender), and watches once the ball lies still."""
-    phases = _watch_a_shot(4.5, lambda k: (1.6 + 0.4 * min(k, 2.25), 0.0), lambda k: None, goal=(3.0, 0.0),
+def test_the_reactive_defender_holds_for_a_race_lost_to_a_goal_until_the_ball_stops():
+    """The reactive strategy knows no intention, but it knows the goals. The ball rolls at
+    0.4 m/s from 1.6 m toward the yellow goal at 3 m (away from the standing defender at the
+    origin: a race it loses, so the ball itself is the nearest point it has) to 2.9 m, then lies
+    still. It intercepts
+    while that point is clear of the goal, holds from the first point within ``goal_margin`` of
+    the goal on (the mouth, where the performer walking on after its ball meets the defender)
+    for as long as the ball rolls, whatever the estimates do at the bound, and watches once the
+    ball lies still."""
+    phases = _watch_a_shot(4.5, lambda k: (1.6 + 0.4 * min(k, 3.25), 0.0), lambda k: None, goal=(3.0, 0.0),
                            perf=(1.0, 0.7), strategy="reactive")
-    lost = "reactive: hold, the ball too near yellow_goal to block"
+    lost = "reactive: hold, no intercept clear of yellow_goal"
     assert any(r.startswith("reactive: intercept") for k, b, r in phases)
     first = next(k for k, b, r in phases if r == lost)
-    assert 1.4 < first < 2.3, first  # the bound (goal_margin + keepout_ball = 0.72 m) crossed near 1.95 s
-    rolling = [r for k, b, r in phases if first <= k <= 2.25]
+    held = [b[0] for k, b, r in phases if k >= first and r == lost]
+    assert 3.0 - held[0] < P.goal_margin + 0.1, held[0]  # the ball (its own intercept) by the mouth
+    rolling = [r for k, b, r in phases if first <= k <= 3.25]
     assert all(r == lost for r in rolling), rolling
     assert phases[-1][2] == "reactive: ball at rest, watching", phases[-1]
+
+
+@pytest.mark.parametrize("goal_x, holds", [(6.0, False), (1.8, True)], ids=["far-goal", "goal-behind-the-intercept"])
+def test_the_reactive_decision_holds_only_for_an_intercept_in_a_goal_mouth(goal_x, holds):
+    """Pure decision: a ball at (1, 0) rolling at 0.5 m/s along +x, the defender at (1.5, -1):
+    its intercept lies at about (1.65, 0); a goal 4 m beyond it changes nothing, one 0.15 m beyond it
+    leaves no intercept clear of the mouth."""
+    sc = Scene(pose=(1.5, -1.0, math.pi / 2), ball=(1.0, 0.0), ball_vel=(0.5, 0.0), performer=(0.5, 0.0),
+               performer_vel=(0.5, 0.0), objects={"yellow_goal": (goal_x, 0.0)})
+    d = decide("reactive", None, sc, P)
+    assert (d.target_xy is None) == holds, d
+    assert d.reason.startswith("reactive: hold, no intercept clear of" if holds else "reactive: intercept"), d.reason
 
 
 def test_losing_the_performer_holds_searches_and_stale_intentions_stop_the_base():

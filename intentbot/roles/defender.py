@@ -34,8 +34,8 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
   (:func:`ball_heads_for`).
 * ``reactive``: what a robot without intention inference can do: it waits until the ball moves
   (speed above ``ball_moving``), extrapolates the ball's velocity and goes to the first point of
-  the ball's path it can reach in time (:func:`intercept_point`); a rolling ball by either goal
-  (:func:`shot_lost`) it holds for as the other strategies do for the shot they block.
+  the ball's path it can reach in time (:func:`intercept_point`); a point within ``goal_margin``
+  of a goal (the race lost, the ball going into the mouth) is none: it holds.
 * ``still``: never moves.
 
 The motion (:func:`drive_twist`, pure): translate toward the target (omni base: in any direction)
@@ -78,6 +78,8 @@ from inference.estimation import cut_by_side, observer_point
 STRATEGIES = ("intention", "reactive", "oracle", "still")
 #: Intention -> the goal it shoots at.
 SHOT_GOALS = {"ShootBlue": BLUE_GOAL, "ShootYellow": YELLOW_GOAL}
+#: The reactive strategy's reason (then the goal's name) while it holds for a race lost to a goal.
+LOST_RACE = "reactive: hold, no intercept clear of "
 #: Intention -> the teammate it passes to.
 PASS_MATES = {"PassToTeammate1": TEAMMATE1, "PassToTeammate2": TEAMMATE2}
 #: The field's bodies (their sizes: a near body is ranged by its width; the radii below).
@@ -312,9 +314,15 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         speed = math.hypot(*scene.ball_vel)
         if speed < params.ball_moving:
             return Decision(None, heading, "reactive: ball at rest, watching")
-        p = intercept_point(me, scene.ball, scene.ball_vel, params.max_speed, params.intercept_horizon_s)
-        return Decision(keep_out(p, obstacles(scene, params), clearance(params)), heading,
-                        f"reactive: intercept the ball moving at {speed:.2f} m/s")
+        p = keep_out(intercept_point(me, scene.ball, scene.ball_vel, params.max_speed, params.intercept_horizon_s),
+                     obstacles(scene, params), clearance(params))
+        for goal_name in SHOT_GOALS.values():
+            goal = scene.objects.get(goal_name)
+            if goal is not None and math.hypot(p[0] - goal[0], p[1] - goal[1]) < params.goal_margin:
+                # A race lost to the goal: the only point left is in its mouth, where the
+                # performer walking on after its ball meets the defender.
+                return Decision(None, heading, f"{LOST_RACE}{goal_name}")
+        return Decision(p, heading, f"reactive: intercept the ball moving at {speed:.2f} m/s")
     if strategy not in ("intention", "oracle"):
         raise ValueError(f"unknown strategy {strategy!r} (expected one of {', '.join(STRATEGIES)})")
     if intention in SHOT_GOALS:
@@ -363,11 +371,8 @@ def shot_lost(scene: Scene, intention: str | None, params: DefenderParams) -> bo
     return math.hypot(goal[0] - scene.ball[0], goal[1] - scene.ball[1]) < params.goal_margin + params.keepout_ball
 
 
-def lost_reason(intention: str, reactive: bool = False) -> str:
-    """The decision's reason while a shot is lost by its goal (:func:`shot_lost`); ``reactive``:
-    the reactive strategy's, which names the goal, not an intention."""
-    if reactive:
-        return f"reactive: hold, the ball too near {SHOT_GOALS[intention]} to block"
+def lost_reason(intention: str) -> str:
+    """The decision's reason while a shot is lost by its goal (:func:`shot_lost`)."""
     return f"hold: {intention}, the ball too near {SHOT_GOALS[intention]} to block"
 
 
@@ -783,6 +788,7 @@ class DefenderRole:
         self._threat: str | None = None
         self._threat_at = -math.inf
         self._lost_shot: str | None = None  # a shot held as lost by its goal while its ball rolls
+        self._lost_race: str | None = None  # reactive: the reason it holds, a race lost to a goal
         self.last: Decision = Decision(None, None, "starting")
 
     def ready(self, now: float | None = None, facing_tol: float = 0.1) -> bool:
@@ -883,20 +889,19 @@ class DefenderRole:
                 self.last = Decision(None, _facing(sc), "waiting for the start, watching")
             else:
                 intention = self.oracle if self.strategy == "oracle" else self.intention
-                reactive = self.strategy == "reactive"
-                if self._lost_shot is not None and ((not reactive and self._lost_shot != intention) or ball_at_rest(sc, p)):
+                if self._lost_shot is not None and (self._lost_shot != intention or ball_at_rest(sc, p)):
                     self._lost_shot = None  # another intention, or the ball stopped: decide afresh
-                if self._lost_shot is None:
-                    # The reactive strategy knows no intention, but it knows the goals: a rolling
-                    # ball by either is one it cannot get between any more.
-                    shots = (s for s in SHOT_GOALS if not ball_at_rest(sc, p)) if reactive else (intention,)
-                    self._lost_shot = next((s for s in shots if shot_lost(sc, s, p)), None)
+                if self._lost_shot is None and self.strategy != "reactive" and shot_lost(sc, intention, p):
+                    self._lost_shot = intention
                 if self._lost_shot is not None:
                     # latched while that ball rolls: the estimates of a ball by the goal jitter
                     # across the bound, and a defender must not dither between blocking and holding
-                    self.last = Decision(None, _facing(sc), lost_reason(self._lost_shot, reactive))
+                    self.last = Decision(None, _facing(sc), lost_reason(intention))
+                elif self._lost_race is not None and not ball_at_rest(sc, p):
+                    self.last = Decision(None, _facing(sc), self._lost_race)  # the same latch, reactive
                 else:
                     self.last = decide(self.strategy, intention, sc, p)
+                    self._lost_race = self.last.reason if self.last.reason.startswith(LOST_RACE) else None
             return drive_twist(sc, self.last, p, avoid_ball=self.strategy != "reactive" and ball_at_rest(sc, p)), self.last
 
     def _search(self, sc: Scene, lost_for: float) -> Decision:
