@@ -84,6 +84,9 @@ class MotorsSection:
     realtime_priority: int = _f(0, min=0, max=99, doc="control thread SCHED_FIFO priority (1..99, needs CAP_SYS_NICE); 0 = normal scheduling")
     setpoint_timeout_s: float = _f(0.1, min=0.001, max=5.0, doc="an older wheel setpoint is replaced by zero on the bus (s, > 0); callers refresh every tick")
     max_recoveries: int = _f(3, min=0, max=1000, doc="automatic re-arms after recoverable faults (heartbeat, bus-off, watchdog) per window; then latched")
+    stall_s: float = _f(0.5, min=0.0, max=10.0, doc="a wheel sent at least stall_command that turns slower than stall_speed for this long is a fault that latches (s; 0 = no stall check)")
+    stall_command: float = _f(0.5, min=0.01, max=1000.0, doc="the stall check's least wheel setpoint (rev/s)")
+    stall_speed: float = _f(0.1, min=0.0, max=1000.0, doc="a wheel turning slower than this the way it is sent is standing still for the stall check (rev/s; below stall_command)")
     recovery_window_s: float = _f(60.0, min=1.0, max=86400.0, doc="the sliding window of max_recoveries (s)")
     # ODrive parameters: what `intentbot base configure` writes, and what the activation check reads back
     endpoints_file: str = _f("", doc="the nodes' flat_endpoints.json (SDO ids of their firmware); empty = the shipped table (firmware 0.6.10, hw 6.2.0)")
@@ -369,6 +372,8 @@ def _check(obj: Any, source: str, prefix: str) -> None:
         if obj.backend == "sim" and any(obj.intrinsics.distortion):
             raise ConfigError(source, p + "intrinsics.distortion",
                               "expected zeros for the sim backend (the simulated camera renders an undistorted pinhole image)")
+    if isinstance(obj, MotorsSection) and obj.stall_speed >= obj.stall_command:
+        raise ConfigError(source, p + "stall_speed", f"expected below stall_command ({obj.stall_command:g} rev/s), got {obj.stall_speed:g}")
     if isinstance(obj, Config):
         if obj.motors.vel_limit < obj.base.max_wheel_speed:
             raise ConfigError(source, "motors.vel_limit", f"expected >= base.max_wheel_speed ({obj.base.max_wheel_speed:g} rev/s), "

@@ -87,6 +87,7 @@ class SimulatedODriveNode:
         self.heartbeat_period_s = heartbeat_period_s
         self.encoder_period_s = encoder_period_s
         self.online = True
+        self.blocked = False  # fault injection: the shaft is held (set_blocked)
         self.bus_voltage = 24.0  # V
         self.counters: dict[str, int] = {}
         self._init_parameters(enable_watchdog, endpoints, settings)
@@ -219,6 +220,8 @@ class SimulatedODriveNode:
         else:
             step = self.vel_ramp_rate * max(dt, 0.0)
             v1 = v0 + max(-step, min(step, target - v0))
+        if self.blocked:
+            v1 = 0.0  # held: the controller pushes at its current limit, the shaft does not turn
         self.velocity = v1
         self.position += 0.5 * (v0 + v1) * max(dt, 0.0)
 
@@ -336,6 +339,12 @@ class SimulatedODriveNode:
         DRV_FAULT, 0x2000000 ESTOP_REQUESTED): the axis disarms to IDLE and latches them as active
         errors and disarm reason, which the next heartbeat reports, until Clear_Errors."""
         self._disarm(int(bits) & 0xFFFFFFFF)
+
+    def set_blocked(self, blocked: bool = True) -> None:
+        """Hold (or free) the wheel: a robot pinned against something, a jammed gearbox. The axis
+        stays in closed loop with no error (the firmware in velocity mode pushes at its current
+        limit and reports nothing); its encoder reports the shaft standing still."""
+        self.blocked = bool(blocked)
 
     def set_silent(self, silent: bool = True) -> None:
         """Cut (or restore) the node's CAN link: no heartbeats or telemetry, host frames ignored.

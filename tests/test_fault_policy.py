@@ -320,3 +320,29 @@ def test_an_estop_during_an_automatic_re_arm_wins(make_daemon):
     assert d.arbiter.estopped and not d.motors.armed and d.counters["rearms"] == 0
     assert d.health.state("base") is Health.FAULT  # not "re-armed"
     assert all(n.axis_state == 1 for n in d.sim.node_bus.nodes.values())  # IDLE
+
+
+@pytest.mark.timeout(40)
+def test_a_stalled_wheel_stops_the_base_until_an_operator_activates(make_daemon):
+    """The whole daemon on the simulated nodes: a wheel held while the base is driven (the robot
+    pinned against something) latches the stall fault: every wheel to zero, the base leaves
+    active; freeing the wheel changes nothing until an operator activates."""
+    d = make_daemon()
+    assert d.lifecycle.state is State.ACTIVE, d.health.snapshot().get("base")
+    d.arbiter.decide = lambda: Decision(Mode.TELEOP, Twist(0.0, 0.0, 2.0), "test: turning")
+    nodes = d.sim.node_bus.nodes
+    assert wait_for(lambda: all(abs(n.velocity) > 1.0 for n in nodes.values()), 3.0) is not None
+    with d.sim.node_bus.lock:
+        nodes[1].set_blocked()
+    assert wait_for(lambda: d.base_latched, 3.0) is not None
+    assert "stalled" in d.base_latched and not d.motors.armed and d.lifecycle.state is State.CONFIGURED
+    base = d.health.snapshot()["base"]
+    assert base.state is Health.FAULT and "stalled" in base.last_error
+    assert wait_for(lambda: all_still(d), 2.0) is not None
+    with d.sim.node_bus.lock:
+        nodes[1].set_blocked(False)
+    time.sleep(1.0)  # nothing clears it by itself
+    assert d.lifecycle.state is State.CONFIGURED and all_still(d) and d.counters["recoveries"] == 0
+    _activate_over_zenoh(d)  # the operator
+    assert wait_for(lambda: d.lifecycle.state is State.ACTIVE and d.motors.armed, 3.0) is not None
+    assert wait_for(lambda: all(abs(n.velocity) > 1.0 for n in nodes.values()), 3.0) is not None

@@ -352,6 +352,84 @@ def test_losing_a_node_is_reported_after_3_periods_and_all_wheels_go_to_zero(man
     assert len(r.faults) == 1  # reported once
 
 
+def test_a_wheel_that_stands_still_while_sent_to_turn_latches_a_stall_fault(manual):
+    """A wheel held (the robot pinned against something or someone): the firmware reports no
+    error, so the driver sees it by the encoder: sent 2 rev/s, turning slower than 0.1 rev/s
+    for 0.5 s. Every wheel goes to zero and stays there, whatever the caller sends, until a
+    person re-arms; a wheel that turns, that is sent too little, or that reverses is no stall."""
+    r = manual(stall_s=0.5, stall_command=0.5, stall_speed=0.1, input_mode="vel_ramp")
+    drv, nodes = r.drv, r.nodes
+    r.arm()
+    for v in (2.0, -2.0, 2.0, 0.3):  # reversals and a slow setpoint: no stall
+        for _ in range(80):
+            drv.set_wheel_velocities([v, v, v])
+            r.cycle()
+    assert not r.faults and drv.fault is None
+    nodes[2].set_blocked()
+    t_block = r.clock.now()
+    while not r.faults and r.clock.now() - t_block < 0.3:
+        drv.set_wheel_velocities([0.3, 0.3, 0.3])  # below stall_command: not checked
+        r.cycle()
+    assert not r.faults
+    t_sent = r.clock.now()
+    while not r.faults and r.clock.now() - t_sent < 2.0:
+        drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    t_fault, node, reason = r.faults[0]
+    assert node == 2 and "stalled" in reason
+    assert 0.5 <= t_fault - t_sent <= 0.5 + 0.02 + 1e-9  # after stall_s, within two ticks
+    assert [e.kind for e in drv.fault_events] == [faults.WHEEL_STALLED]
+    assert drv.fault_events[0].reaction is faults.Reaction.LATCH
+    nodes[2].set_blocked(False)  # freed: the fault holds all the same
+    for _ in range(30):
+        drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    assert {v for t, _, v in r.setpoints() if t > t_fault} == {0.0}
+    assert all(n.velocity == 0.0 for n in nodes) and drv.fault is not None and len(r.faults) == 1
+    r.arm()  # a person re-arms: moving again
+    for _ in range(10):
+        drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    assert drv.fault is None and all(n.velocity == 2.0 for n in nodes)
+
+
+def test_a_wheel_that_turns_the_other_way_is_a_stall_that_names_the_direction(manual):
+    """A wheel whose motors.direction is wrong turns against its setpoint: the base would not do
+    what it is sent. The stall check latches it and says what to look at."""
+    r = manual()  # passthrough: a node's velocity is its setpoint at once
+    r.arm()
+    node = r.nodes[2]
+    orig = node.advance
+
+    def wired_the_other_way(dt, now):  # the motor turns against what the node is sent
+        orig(dt, now)
+        node.velocity = -node.velocity
+
+    node.advance = wired_the_other_way
+    t0 = r.clock.now()
+    while not r.faults and r.clock.now() - t0 < 2.0:
+        r.drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    _, node, reason = r.faults[0]
+    assert node == 2 and "other way" in reason and "motors.direction" in reason
+
+
+def test_the_stall_check_is_off_at_zero_and_its_bounds_are_checked(manual, can_channel):
+    r = manual(stall_s=0.0)
+    r.arm()
+    r.nodes[0].set_blocked()
+    for _ in range(200):
+        r.drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    assert not r.faults
+    bus = can.Bus(channel=can_channel, interface="virtual")
+    try:
+        with pytest.raises(ValueError, match="stall"):
+            ODriveWheelMotors(bus, [1], stall_speed=0.5, stall_command=0.5, threaded=False)
+    finally:
+        bus.shutdown()
+
+
 def test_estop_request_errors_and_clear_errors(manual):
     r = manual()
     drv, nodes = r.drv, r.nodes

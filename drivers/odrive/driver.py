@@ -94,7 +94,8 @@ class ODriveWheelMotors:
                  control_rate_hz: float = 100.0, heartbeat_period_s: float = 0.1, miss_periods: int = 3,
                  input_mode: str = "vel_ramp", clock=None, max_wheel_speed: float = float("inf"),
                  arm_timeout_s: float = 2.0, on_fault: Callable[[int | None, str], None] | None = None,
-                 realtime_priority: int | None = None, setpoint_timeout_s: float = 0.1, threaded: bool = True):
+                 realtime_priority: int | None = None, setpoint_timeout_s: float = 0.1, threaded: bool = True,
+                 stall_s: float = 0.5, stall_command: float = 0.5, stall_speed: float = 0.1):
         ids = [int(n) for n in node_ids]
         if not ids or len(set(ids)) != len(ids) or not all(0 <= n <= p.MAX_NODE_ID for n in ids):
             raise ValueError(f"node ids must be distinct, in 0..{p.MAX_NODE_ID}, got {list(node_ids)}")
@@ -107,6 +108,8 @@ class ODriveWheelMotors:
             raise ValueError("control rate, heartbeat period and miss periods must be positive")
         if not setpoint_timeout_s > 0:
             raise ValueError(f"setpoint_timeout_s must be > 0, got {setpoint_timeout_s}")
+        if not (math.isfinite(stall_s) and stall_s >= 0 and 0 <= stall_speed < stall_command):
+            raise ValueError(f"stall_s must be >= 0 and 0 <= stall_speed < stall_command, got {stall_s}, {stall_speed}, {stall_command}")
         self.bus = bus
         self.node_ids = ids
         self.directions = dirs
@@ -121,6 +124,10 @@ class ODriveWheelMotors:
         self.realtime_priority = realtime_priority
         self.setpoint_timeout_s = float(setpoint_timeout_s)
         self.threaded = bool(threaded)
+        #: The stall check (0 s: off): a wheel sent at least ``stall_command`` rev/s that turns
+        #: slower than ``stall_speed`` rev/s that way (its encoder estimate, younger than
+        #: ``stall_s``) for ``stall_s`` s is a fault that latches.
+        self.stall_s, self.stall_command, self.stall_speed = float(stall_s), float(stall_command), float(stall_speed)
 
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -129,6 +136,7 @@ class ODriveWheelMotors:
         self._heartbeats = [0] * len(ids)  # heartbeats received per node
         self._errors: dict[int, tuple[float, p.ErrorStatus]] = {}
         self._setpoints = [0.0] * len(ids)
+        self._stalled_since: list[float | None] = [None] * len(ids)  # s on clock, per wheel
         self._setpoint_stamp = self.clock.now()  # s on clock, when the setpoints were last given
         self._expired = False  # the setpoints are older than setpoint_timeout_s: zero on the bus
         self._phase = "configured"  # configured | arming | armed
@@ -442,6 +450,14 @@ class ODriveWheelMotors:
                 setpoints = [0.0] * len(self.node_ids)
             else:
                 setpoints = list(self._setpoints)
+            live = self._fault is None and phase == "armed" and not self._expired
+            stalled = self._check_stall(now, setpoints if live else None)
+        if stalled is not None:
+            i, cmd, since, got = stalled
+            how = (f"turned the other way ({got:+.2f} rev/s; motors.direction?)" if got * cmd < 0 and abs(got) >= self.stall_speed
+                   else f"turned slower than {self.stall_speed:.2f} rev/s")
+            self._raise_fault(FaultEvent(f.WHEEL_STALLED, self.node_ids[i], 0,
+                                         f"wheel stalled: sent {cmd:+.2f} rev/s, {how} for {now - since:.2f} s"))
         if expired_now is not None:
             log.warning("setpoints %.3f s old (limit %.3f s): every wheel to zero until the next setpoint",
                         expired_now, self.setpoint_timeout_s)
@@ -451,6 +467,29 @@ class ODriveWheelMotors:
                 failed = True
         if failed:
             self._raise_fault(FaultEvent(f.CAN_SEND_FAILURE, None, 0, "send failure"))
+
+    def _check_stall(self, now: float, setpoints: list[float] | None) -> tuple[int, float, float, float] | None:
+        """The stall check of one tick (caller holds the lock): ``setpoints`` the wheels are sent
+        now (None: zero, or not live). The first wheel stalled for ``stall_s`` as (index,
+        setpoint, since when, its measured velocity), or None. A wheel that turns the other way
+        (a wrong ``motors.direction``) is stalled too: it does not do what it is sent."""
+        if not self.stall_s or setpoints is None:
+            self._stalled_since = [None] * len(self.node_ids)
+            return None
+        out = None
+        for i, cmd in enumerate(setpoints):
+            s = self._states[i]
+            fresh = now - s.stamp <= self.stall_s  # NaN (never heard): False
+            turning = fresh and math.copysign(1.0, cmd) * s.velocity >= self.stall_speed
+            if abs(cmd) < self.stall_command or not fresh or turning:
+                self._stalled_since[i] = None
+                continue
+            since = self._stalled_since[i]
+            if since is None:
+                self._stalled_since[i] = since = now
+            if out is None and now - since >= self.stall_s:
+                out = (i, cmd, since, s.velocity)
+        return out
 
     def _drain(self, limit: int = 10_000) -> None:
         """Decode the frames waiting on the bus (``threaded=False``: no receive thread)."""

@@ -44,6 +44,7 @@ HEARTBEAT_LOST = "heartbeat_lost"
 CAN_SEND_FAILURE = "can_send_failure"
 LEFT_CLOSED_LOOP = "left_closed_loop"
 INTERNAL_ERROR = "internal_error"
+WHEEL_STALLED = "wheel_stalled"
 SETPOINT_EXPIRED = "setpoint_expired"
 STALE_INPUT = "stale_input"
 AXIS_ERROR = "axis_error"  # the bits decide, row by row
@@ -69,6 +70,7 @@ EVENT_RULES: tuple[Rule, ...] = (
     Rule(CAN_SEND_FAILURE, "link", _R, "a send failed (TX buffer full, bus-off): the kernel restarts the bus"),
     Rule(LEFT_CLOSED_LOOP, "unknown", _L, "a node left closed loop without an error: cause unknown"),
     Rule(INTERNAL_ERROR, "unknown", _L, "the driver's control tick raised: a bug, not the hardware"),
+    Rule(WHEEL_STALLED, "motor", _L, "a wheel commanded to turn stood still: blocked, pinned against something or someone, or its encoder stopped"),
 )
 
 # Per ODriveError bit name: (category, reaction, why). Only the watchdog is the link's fault.
