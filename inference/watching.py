@@ -20,6 +20,21 @@ Rules, in order:
    started, which keeps it off the walls it started clear of; at the leash it still slides
    along it, and only a body nearer than ``brace_m`` is escaped past the leash, up to
    ``escape_leash_m`` (a wall is a risk, a robot that drives into the observer a certainty).
+   A remembered body is taken as near as its uncertainty allows: its distance less what its
+   1-sigma uncertainty grew since it was seen (at most ``doubt_cap_m``; odometry drifts, so a
+   teammate seen 8 s before may stand 0.2 m nearer than remembered).
+   **It moves only over ground it has seen**: the camera sees ahead only, and a body it never
+   saw (a teammate beside or behind it, a ball that rolled there) is not in its memory. The
+   controller keeps, per sector of bearing (``SEEN_SECTORS`` of them, in its odometry frame),
+   when that sector was last inside the field of view; a translation goes ahead only toward
+   ground whose sectors within ``way_half_rad`` of its direction (a body beside the path
+   reaches into it) were all in view within ``seen_s``, else it turns to the nearest such
+   direction within 75 degrees (only its part along the wanted one), else it is dropped: the
+   observer stands. The one exception is a body nearer than ``brace_m``, now or on its way
+   (a collision certain outweighs one possible): that escape goes on, seen or not, and a
+   performer coming nearly head-on (the observer within ``body_radius_m`` of its line of
+   travel) is stepped aside from on the side that was seen, if only one was. A step round a
+   body hiding the performer (rule 4) over ground not seen first turns to look at it.
 2. **Performer in view**: keep it there, and keep in view with it as many of the leading
    candidates' objects as fit in the field of view less ``margin_rad`` each side (the farthest
    from the performer dropped first). No turn while everything wanted is already in that window
@@ -56,6 +71,12 @@ SCREENS = ("teammate1", "teammate2")
 #: A hidden performer moving across the line of sight at least this fast (m/s) is looked for on
 #: the side it moves to (it comes out there), not the side it was last seen on.
 CROSSING_MPS = 0.05
+#: The ground round the observer is kept as this many sectors of bearing (10 degrees each) for
+#: when each was last in view (see rule 1 of the module docstring).
+SEEN_SECTORS = 36
+#: The directions tried, in order, for a translation whose own way is over ground not seen
+#: (rad from the wanted direction): the nearest first, up to 75 degrees.
+WAY_TURNS = tuple(s * math.radians(a) for a in (15, 30, 45, 60, 75) for s in (1.0, -1.0))
 #: A performer that came and stopped has what it came to within reach: the floor point this far
 #: (m) ahead of it (a robot's radius, a ball's, and a little) is framed first.
 REACH_AHEAD_M = 0.35
@@ -84,14 +105,20 @@ class WatchController:
     ``max_turn`` (rad/s), ``max_speed`` (m/s): bounds; ``gain``: turn rate per rad of error;
     ``lost_s``: a performer unseen this long while its remembered bearing is in front is not
     there any more: sweep; ``escape_speed`` (m/s, at least ``max_speed``): the bound while
-    keeping clear of a body that comes at the observer or is nearer than ``brace_m``."""
+    keeping clear of a body that comes at the observer or is nearer than ``brace_m``;
+    ``seen_s`` (s): ground last in view longer ago than this is not known to be clear (a teammate
+    seen there stays remembered about this long); ``way_half_rad``: the half-width of the way a
+    translation needs seen (rad: a body of ``body_radius_m`` beside the observer's own path, at
+    the clearance, reaches into about 30 degrees of it); ``doubt_cap_m``: the most a remembered
+    body is taken nearer for its uncertainty (m)."""
 
     def __init__(self, hfov: float, max_turn: float = 1.2, gain: float = 2.5, margin_rad: float = 0.15,
                  sweep_rate: float = 1.2, clearance_m: float = 0.75, max_speed: float = 0.25,
                  leash_m: float = 0.5, lost_s: float = 1.0, centre_deadband: float = math.radians(10.0),
                  search_delay_s: float = 0.5, body_radius_m: float = 0.2, hidden_s: float = 4.0,
                  brace_m: float = 0.55, escape_leash_m: float = 1.0, escape_speed: float = 0.5,
-                 lookahead_s: float = 1.0):
+                 lookahead_s: float = 1.0, seen_s: float = 20.0, way_half_rad: float = math.radians(30.0),
+                 doubt_cap_m: float = 0.3):
         self.hfov = float(hfov)
         self.max_turn, self.gain, self.margin = float(max_turn), float(gain), float(margin_rad)
         self.sweep_rate = float(sweep_rate)
@@ -103,6 +130,12 @@ class WatchController:
         self.brace_m, self.escape_leash_m = float(brace_m), max(float(escape_leash_m), float(leash_m))
         self.escape_speed = max(float(escape_speed), self.max_speed)
         self.lookahead_s = float(lookahead_s)
+        self.seen_s, self.way_half = float(seen_s), float(way_half_rad)
+        self.doubt_cap_m = float(doubt_cap_m)
+        self._clock = 0.0  # s of odometry (the sum of the dt given to moved)
+        self._yaw = 0.0  # the observer's heading in the frame it started in (rad, odometry)
+        self._seen_at: list[float | None] = [None] * SEEN_SECTORS  # clock when each sector was in view
+        self._braced = False
         self._unseen_s = 0.0
         self._dt = 0.0
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
@@ -116,14 +149,58 @@ class WatchController:
         (Called from another thread than :meth:`step`: one tuple assignment each.)"""
         self._home = (0.0, 0.0)
         self._unseen_s = 0.0
+        self._seen_at = [None] * SEEN_SECTORS
 
     def moved(self, twist, dt: float) -> None:
         """The observer held ``twist`` for ``dt`` s (its own odometry): keeps the leash's origin
         in the observer's current frame."""
         from inference.memory import move_point
 
-        self._home = move_point(self._home, displacement(twist, dt))
+        d = displacement(twist, dt)
+        self._home = move_point(self._home, d)
         self._dt = dt if (math.isfinite(dt) and dt > 0.0) else 0.0
+        self._clock += self._dt
+        self._yaw = _wrap(self._yaw + d.dth)
+
+    def _sector(self, bearing: float) -> int:
+        """The sector (index) of a bearing (rad, the observer's current frame)."""
+        a = (self._yaw + bearing) % (2.0 * math.pi)
+        return min(SEEN_SECTORS - 1, int(a / (2.0 * math.pi) * SEEN_SECTORS))
+
+    def _look(self) -> None:
+        """Mark the sectors inside the field of view now as seen."""
+        width = 2.0 * math.pi / SEEN_SECTORS
+        half = self.hfov / 2.0
+        for i in range(SEEN_SECTORS):
+            if abs(_wrap((i + 0.5) * width - self._yaw)) <= half:
+                self._seen_at[i] = self._clock
+
+    def ground_seen(self, bearing: float) -> bool:
+        """Whether the ground toward ``bearing`` (rad, the observer's frame) was all in view
+        within ``seen_s``: the sector of that bearing and every sector whose centre lies within
+        ``way_half_rad`` of it."""
+        width = 2.0 * math.pi / SEEN_SECTORS
+        own = self._sector(bearing)
+        for i, at in enumerate(self._seen_at):
+            if i == own or abs(_wrap((i + 0.5) * width - self._yaw - bearing)) <= self.way_half:
+                if at is None or self._clock - at > self.seen_s:
+                    return False
+        return True
+
+    def _seen_way(self, vx: float, vy: float) -> tuple[float, float]:
+        """(vx, vy) if its way is over ground seen (:meth:`ground_seen`), else its part along the
+        nearest direction that is (within 75 degrees), else (0, 0)."""
+        n = math.hypot(vx, vy)
+        if n <= 1e-9:
+            return vx, vy
+        phi = math.atan2(vy, vx)
+        if self.ground_seen(phi):
+            return vx, vy
+        for turn in WAY_TURNS:
+            if self.ground_seen(phi + turn):
+                s = n * math.cos(turn)
+                return s * math.cos(phi + turn), s * math.sin(phi + turn)
+        return 0.0, 0.0
 
     def step(self, engine, estimates, dt: float, candidates: int = 2, ego=None) -> EgoMotion:
         """One control period with an :class:`inference.intention.IntentionEngine`: account for
@@ -170,6 +247,7 @@ class WatchController:
         bearings ``ahead`` of the performer (rad) to frame with it while some object is still
         unknown, and ``velocities`` (memory key -> m/s over the ground, observer frame) of the
         bodies that move."""
+        self._look()
         perf = [(k, e) for k, e in memory.entries.items() if k.startswith("performer")]
         wz, mode, target = 0.0, "sweep", None
         step = None  # sideways step (vx, vy) around a body hiding the performer
@@ -214,6 +292,26 @@ class WatchController:
             tx, ty = vx + sx, vy + sy
             n, top = math.hypot(tx, ty), max(self.max_speed, math.hypot(vx, vy))
             vx, vy = (tx / n * top, ty / n * top) if n > top else (tx, ty)
+        if vx or vy:
+            # Only over ground seen; a way turned to must not lead toward a body either, nor off
+            # the leash (each part is on its leash already), nor, so mended, off seen ground.
+            leash = self.escape_leash_m if self._braced else self.leash_m
+            wx, wy = self._seen_way(vx, vy)
+            if (wx, wy) != (vx, vy):
+                wx, wy = self._leashed(*self._clear_of(memory, wx, wy), leash)
+                if (wx or wy) and not self.ground_seen(math.atan2(wy, wx)):
+                    wx, wy = 0.0, 0.0
+            if math.hypot(wx, wy) < 0.5 * math.hypot(vx, vy):
+                if self._braced:
+                    # A body on the observer, or on its way to it: a collision certain outweighs
+                    # one possible; it escapes as it must, seen or not.
+                    wx, wy = vx, vy
+                elif mode == "look_around":
+                    # The performer is hidden: nothing is lost by a glance at the ground the
+                    # step would go over, before it is taken.
+                    target = math.atan2(vy, vx)
+                    wz = _clamp(self.gain * target, self.max_turn)
+            vx, vy = wx, wy
         self._last = EgoMotion(vx, vy, wz)
         self.last = WatchDecision(self._last, mode, target)
         return self.last
@@ -254,12 +352,18 @@ class WatchController:
             if not (k.startswith("performer") or k in BODIES):
                 continue
             d = e.distance
-            if 1e-6 < d < self.clearance_m:
+            if d > 1e-6 and self._near(memory, e) < self.clearance_m:
                 nx, ny = e.x / d, e.y / d
                 toward = vx * nx + vy * ny
                 if toward > 0.0:
                     vx, vy = vx - toward * nx, vy - toward * ny
         return vx, vy
+
+    def _near(self, memory: ObjectMemory, e) -> float:
+        """How near a remembered body may be (m, centre to centre): its distance less what its
+        uncertainty grew since it was seen, at most ``doubt_cap_m``."""
+        doubt = min(self.doubt_cap_m, max(0.0, e.sigma - memory.sigma0))
+        return max(0.0, e.distance - doubt)
 
     def _leashed(self, vx: float, vy: float, leash: float | None = None) -> tuple[float, float]:
         """(vx, vy) unless it takes the observer farther than ``leash`` (default ``leash_m``) from
@@ -301,10 +405,11 @@ class WatchController:
             d = e.distance
             if d <= 1e-6:
                 continue
-            # Where it stands: straight away from it.
-            a = push(d)
+            # Where it stands (as near as its uncertainty allows): straight away from it.
+            near = self._near(memory, e)
+            a = push(near)
             vx, vy = vx - e.x / d * a, vy - e.y / d * a
-            braced = braced or d <= inner
+            braced = braced or near <= inner
             # A performer's velocity is as of its last sighting: only a fresh one says where it goes.
             bvx, bvy = velocities.get(k, (0.0, 0.0)) if e.age <= self.lost_s else (0.0, 0.0)
             v2 = bvx * bvx + bvy * bvy
@@ -325,9 +430,17 @@ class WatchController:
             v = math.sqrt(v2)
             side = bvx * -e.y - bvy * -e.x  # cross(its velocity, observer - body)
             sign = -1.0 if side < -1e-3 * v else 1.0
+            if abs(side) / v < self.body_radius_m:
+                # Nearly head-on, either side will do: the one over ground seen, if only one is.
+                def way(sg: float) -> float:
+                    return math.atan2(bvx * sg, -bvy * sg)
+
+                if not self.ground_seen(way(sign)) and self.ground_seen(way(-sign)):
+                    sign = -sign
             vx, vy = vx - bvy / v * sign * a, vy + bvx / v * sign * a
             escaping = True
             braced = braced or dp <= inner
+        self._braced = braced
         n = math.hypot(vx, vy)
         if n <= 1e-9:
             return 0.0, 0.0

@@ -81,13 +81,15 @@ def test_a_small_families_run_writes_everything_and_its_tomls_rerun(tmp_path, ca
     assert doc["brier"]["value"] is not None and 0.0 <= doc["brier"]["value"] <= 2.0
     for s in doc["scenarios"]:  # how near the watching observer came to the other bodies
         ob = s["observer"]
-        assert set(ob) == {"trials", "contacts", "min_gap_m", "median_min_gap_m"} and ob["trials"] == 1
-        assert ob["contacts"] in (0, 1)
+        assert set(ob) == {"trials", "contacts", "contacts_observer_moving", "min_gap_m", "median_min_gap_m"}
+        assert ob["trials"] == 1 and ob["contacts"] in (0, 1)
         d = next(d for d in doc["demonstrations"] if d["family"] == s["name"])
         assert d["observer_gap_m"] == ob["min_gap_m"] and d["observer_gap_to"]
         from intentbot.experiments.scenario import CONTACT_M
 
         assert ob["contacts"] == (d["observer_gap_m"] <= CONTACT_M)
+        assert bool(d["observer_touches"]) == bool(ob["contacts"])
+        assert ob["contacts_observer_moving"] == any(c["observer_moving_toward"] for c in d["observer_touches"])
     for s in doc["scenarios"]:  # right answers split by whether the performer did its task
         if s["name"] == "none":
             assert "by_task_done" not in s

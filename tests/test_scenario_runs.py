@@ -217,6 +217,33 @@ def test_body_gap_is_surface_to_surface_and_names_the_nearest_body():
     assert body_gap(s, "nobody") is None
 
 
+def test_a_contact_records_whether_the_observer_moved_into_the_body():
+    """The contact log (scoring only): a contact is recorded once when it begins, with the
+    observer's own speed toward the body; a body that comes to an observer standing still is not
+    one it moved into."""
+    from intentbot.experiments.scenario import ContactLog
+
+    f = FieldSpec()
+    touch = 2 * f.robot_radius
+
+    def run(observer_x, performer_x):
+        log = ContactLog(window_s=0.2)
+        for k, (ox, px) in enumerate(zip(observer_x, performer_x)):
+            log.update(WorldState(robots={"observer": Pose2D(ox, 0.0), "performer": Pose2D(px, 0.0)},
+                                  ball=(0.0, 3.0), teammates={}), k * 0.1)
+        return log.touches
+
+    # the observer drives at 0.5 m/s into a performer that stands
+    (c,) = run([0.0, 0.05, 0.1, 0.1, 0.1], [0.1 + touch] * 5)
+    assert c["body"] == "performer" and c["t_s"] == pytest.approx(0.2)
+    assert c["observer_toward_m_s"] == pytest.approx(0.5) and c["observer_moving_toward"]
+    # the performer drives into an observer that stands: one contact, not the observer's doing
+    (c,) = run([0.0] * 5, [touch + 0.1, touch + 0.05, touch, touch, touch])
+    assert c["observer_toward_m_s"] == pytest.approx(0.0) and not c["observer_moving_toward"]
+    # apart and touching again: a second contact
+    assert len(run([0.0] * 5, [touch, touch + 0.1, touch, touch + 0.2, touch + 0.2])) == 2
+
+
 @pytest.mark.parametrize("offset_m", [0.0, 0.15])
 def test_a_performer_that_drives_at_the_watching_observer_passes_it_without_a_touch(modules, offset_m):
     """A performer that does not know the observer is there drives along a straight line through

@@ -17,6 +17,16 @@ def _mem(**pts):
     return m
 
 
+def _looked_round(w: WatchController) -> WatchController:
+    """``w`` after one turn on the spot through a whole circle (2 s at pi rad/s, nothing seen),
+    back at its start heading: all the ground round it seen, and clear."""
+    m = ObjectMemory()
+    for _ in range(60):
+        w.command(m)
+        w.moved(EgoMotion(0.0, 0.0, math.pi), 2.0 / 60)
+    return w
+
+
 def test_never_seen_waits_then_sweeps():
     w = WatchController(HFOV, search_delay_s=0.5)
     m = ObjectMemory()
@@ -53,6 +63,7 @@ def test_performer_and_candidate_objects_are_framed_together():
 
 def test_keeps_clear_of_a_body_that_comes_near_and_stays_on_its_leash():
     w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5, brace_m=0.55)
+    _looked_round(w)
     m = _mem(performer_1=(0.65, 0.0))  # inside the clearance, not yet braced for
     d = w.command(m)
     assert d.twist.vx < 0.0 and math.hypot(d.twist.vx, d.twist.vy) <= 0.25 + 1e-9
@@ -66,6 +77,7 @@ def test_keeps_clear_of_a_body_that_comes_near_and_stays_on_its_leash():
 def test_a_body_nearer_than_the_brace_is_escaped_past_the_leash_but_only_so_far():
     w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, leash_m=0.5, brace_m=0.55, escape_leash_m=1.0,
                         escape_speed=0.5)
+    _looked_round(w)
     m = _mem(performer_1=(0.45, 0.0))
     d = w.command(m)
     assert d.twist.vx == pytest.approx(-0.5) and d.twist.vy == pytest.approx(0.0)  # full escape speed, straight away
@@ -83,6 +95,7 @@ def test_a_performer_that_comes_at_the_observer_is_stepped_aside_from_early_and_
     it, to the side it is already on; nearer, faster than it watches, and inside the clearance
     it also backs away."""
     w = WatchController(HFOV, clearance_m=0.75, max_speed=0.25, escape_speed=0.5, lookahead_s=1.0)
+    _looked_round(w)
     m = _mem(performer_1=(1.1, -0.1 * side))  # the observer lies to the +side of the performer's way
     assert w.command(m).twist.vx == 0.0 and w.command(m).twist.vy == 0.0  # standing: too far to mind
     d = w.command(m, velocities={"performer:1": (-0.5, 0.0)})
@@ -141,6 +154,7 @@ def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
 
     for perf_y, sign in ((0.15, 1.0), (-0.15, -1.0)):
         w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+        _looked_round(w)
         m = _mem(performer_1=(4.0, perf_y), teammate2=(1.3, 0.0))
         m.advance(ZERO, 0.1)  # neither seen this frame: remembered
         m.observe("teammate2", 1.3, 0.0)  # the teammate is in view, the performer is not
@@ -156,6 +170,7 @@ def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
     # moves to, though it was last seen on the other side of the teammate
     for vy_perf, sign in ((0.2, 1.0), (-0.2, -1.0)):
         w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+        _looked_round(w)
         m = _mem(performer_1=(4.0, -0.15 * sign), teammate2=(1.3, 0.0))
         m.advance(ZERO, 0.1)
         m.observe("teammate2", 1.3, 0.0)
@@ -169,6 +184,7 @@ def test_a_performer_lost_behind_a_nearer_teammate_is_looked_for_around_it():
     assert d.mode == "reacquire" and d.twist.vx == 0.0 and d.twist.vy == 0.0
     # a teammate nearer than the clearance: keeping clear comes first
     w = WatchController(HFOV, clearance_m=0.75)
+    _looked_round(w)
     m = _mem(performer_1=(4.0, 0.1), teammate2=(0.5, 0.0))
     m.advance(ZERO, 0.1)
     d = w.command(m)
@@ -213,3 +229,99 @@ def test_a_performer_come_to_rest_has_the_ground_within_its_reach_framed_first()
             assert near < -w.hfov / 2.0 + w.margin  # outside the window until the observer turns
             assert w.last.mode == "watch" and w.last.target == pytest.approx((b + near) / 2.0)
             assert -w.max_turn <= twist.wz < 0.0
+
+
+def _looked_half(wz: float) -> WatchController:
+    """A watcher that turned through a half circle at ``wz`` (rad/s, sign: the side) and back:
+    with its 60 degree view it saw all but the other side's 30-150 degrees."""
+    w = WatchController(HFOV, clearance_m=0.75, brace_m=0.55, escape_speed=0.5)
+    for turn in (wz, -wz):
+        for _ in range(30):
+            w.command(ObjectMemory())
+            w.moved(EgoMotion(0.0, 0.0, turn), 1.0 / 30)
+    return w
+
+
+def test_the_observer_moves_only_over_ground_it_has_seen():
+    """A body inside the clearance straight ahead: an observer that has seen only what lies
+    ahead does not back away into ground it never saw (a teammate may stand there); once it has
+    looked round, it does. A way partly seen is turned to the nearest seen direction; with
+    nothing seen within 75 degrees of it, the observer stands. A body nearer than the brace is
+    escaped from, seen or not."""
+    m = _mem(performer_1=(0.65, 0.0))
+    fresh = WatchController(HFOV, clearance_m=0.75, brace_m=0.55)
+    fresh.command(ObjectMemory())
+    assert fresh.ground_seen(0.0) and not fresh.ground_seen(math.pi)
+    d = fresh.command(m)
+    assert d.twist.vx == 0.0 and d.twist.vy == 0.0
+    assert fresh.command(_mem(performer_1=(0.45, 0.0))).twist.vx < 0.0  # braced: escapes blind
+    d = _looked_round(WatchController(HFOV, clearance_m=0.75, brace_m=0.55)).command(m)
+    assert d.twist.vx < 0.0
+    w = _looked_half(-math.pi)  # it turned right: the left is unseen
+    assert w.ground_seen(math.radians(-100.0)) and not w.ground_seen(math.radians(100.0))
+    d = w.command(_mem(performer_1=(0.0, 0.65)))  # a body at its left: away is to its right, seen
+    assert d.twist.vy < 0.0 and d.twist.vx == pytest.approx(0.0, abs=1e-9)
+    d = w.command(_mem(performer_1=(0.65 * math.cos(0.5), 0.65 * math.sin(0.5))))
+    # away from it is back and to the right (seen): straight there
+    assert d.twist.vx < 0.0 and d.twist.vy < 0.0
+    d = w.command(_mem(performer_1=(0.65 * math.cos(-0.6), 0.65 * math.sin(-0.6))))
+    # away from it is back-left, never seen: turned to the nearest seen ground behind it
+    away = math.pi - 0.6
+    assert not w.ground_seen(away)
+    way = math.atan2(d.twist.vy, d.twist.vx)
+    assert d.twist.vx < 0.0 and w.ground_seen(way) and abs(way - away) <= math.radians(75.0) + 1e-9
+    d = w.command(_mem(performer_1=(0.0, -0.65)))  # a body at its right: away is the unseen left
+    assert d.twist.vx == 0.0 and d.twist.vy == 0.0
+    # Ground seen long ago is not known to be clear any more.
+    for _ in range(int(w.seen_s) + 1):
+        w.moved(EgoMotion(), 1.0)
+    assert not w.ground_seen(math.radians(-100.0))
+
+
+@pytest.mark.parametrize("seen_side", [1.0, -1.0])
+def test_a_performer_coming_head_on_is_stepped_aside_from_on_the_side_seen(seen_side):
+    """Head-on, either side will do: the observer steps to the side whose ground it saw."""
+    w = _looked_half(seen_side * math.pi)
+    d = w.command(_mem(performer_1=(1.0, 0.0)), velocities={"performer:1": (-0.5, 0.0)})
+    assert d.twist.vy * seen_side > 0.0
+
+
+def test_a_remembered_body_is_kept_clear_of_as_near_as_its_uncertainty_allows():
+    """A teammate remembered 0.85 m away (outside the 0.75 m clearance) and unseen for 8 s: its
+    uncertainty grew 0.16 m, so it may stand 0.69 m away: the observer moves away from it and
+    never toward it, as for one seen at that distance."""
+    from inference.memory import ZERO
+
+    w = _looked_round(WatchController(HFOV, clearance_m=0.75))
+    m = ObjectMemory(growth={"teammate1": 0.02})
+    m.observe("teammate1", -0.85, 0.0)
+    assert w.command(m).twist.vx == 0.0  # seen now: outside the clearance
+    m.advance(ZERO, 8.0)
+    assert m.get("teammate1").sigma == pytest.approx(m.sigma0 + 0.16)
+    d = w.command(m)
+    assert d.twist.vx > 0.0  # away from it
+    vx, vy = w._clear_of(m, -0.2, 0.1)
+    assert vx == pytest.approx(0.0) and vy == pytest.approx(0.1)  # nothing of a step toward it
+
+
+def test_a_step_round_a_hiding_body_over_unseen_ground_first_looks_there():
+    """The performer hidden behind a teammate ahead, the ground to the side never seen: the
+    observer does not step blind; it turns to look where the step goes (the performer is hidden:
+    the glance costs nothing), and steps once that ground was seen."""
+    from inference.memory import ZERO, displacement
+
+    w = WatchController(HFOV, max_speed=0.25, leash_m=0.5)
+    m = _mem(performer_1=(4.0, 0.15), teammate2=(1.3, 0.0))
+    m.advance(ZERO, 0.1)
+    m.observe("teammate2", 1.3, 0.0)
+    d = w.command(m)
+    assert d.mode == "look_around" and d.twist.vx == 0.0 and d.twist.vy == 0.0
+    assert d.twist.wz > 0.0  # the step would go left: it looks left first
+    for _ in range(90):  # turn as it says (the memory moves with it), until it steps
+        w.moved(d.twist, 1.0 / 30)
+        m.advance(displacement(d.twist, 1.0 / 30), 1.0 / 30)
+        d = w.command(m)
+        if d.twist.vy or d.twist.vx:
+            break
+    assert d.mode == "look_around" and math.hypot(d.twist.vx, d.twist.vy) > 0.0
+    assert w.ground_seen(math.atan2(d.twist.vy, d.twist.vx))

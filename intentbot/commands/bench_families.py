@@ -99,6 +99,7 @@ def run_families(per_module: int, seed: int, out: Path, camera: str = "geometric
             "task_done": r.task_done, "duration_s": round(r.duration_s, 3),
             "evidence_share": r.performers[0].evidence_share if r.performers else None,
             "observer_gap_m": r.observer_gap_m, "observer_gap_to": r.observer_gap_to,
+            "observer_touches": r.observer_touches,
             "final": {m: r.methods[m].final for m in r.methods},
             "success": {m: r.methods[m].success for m in r.methods},
             "time_to_correct_s": {m: r.methods[m].time_to_correct_s for m in r.methods},

@@ -60,12 +60,15 @@ def summarise(name: str, truth: str, trials: list, phased: bool = False) -> dict
 def observer_clearance(trials: list) -> dict:
     """How near the watching observer came to the other bodies over ``trials`` (TrialResults):
     ``trials`` (those measured), ``contacts`` (trials in which it touched one: gap at or below
-    :data:`intentbot.experiments.scenario.CONTACT_M`), ``min_gap_m`` (the smallest gap, m,
-    surface to surface) and ``median_min_gap_m`` (the median of each trial's smallest gap)."""
+    :data:`intentbot.experiments.scenario.CONTACT_M`), ``contacts_observer_moving`` (those in
+    which the observer was moving toward the body at a contact; in the others a body came to an
+    observer that stood or moved away), ``min_gap_m`` (the smallest gap, m, surface to surface)
+    and ``median_min_gap_m`` (the median of each trial's smallest gap)."""
     from intentbot.experiments.scenario import CONTACT_M
 
     gaps = [t.observer_gap_m for t in trials if t.observer_gap_m is not None]
-    return {"trials": len(gaps), "contacts": sum(g <= CONTACT_M for g in gaps),
+    moving = sum(any(c["observer_moving_toward"] for c in getattr(t, "observer_touches", ())) for t in trials)
+    return {"trials": len(gaps), "contacts": sum(g <= CONTACT_M for g in gaps), "contacts_observer_moving": moving,
             "min_gap_m": round(min(gaps), 4) if gaps else None,
             "median_min_gap_m": round(statistics.median(gaps), 4) if gaps else None}
 
@@ -75,9 +78,10 @@ def contacts_line(doc: dict, what: str = "trials") -> str:
     ``observer``): in how many trials the watching observer touched another body."""
     ob = [s["observer"] for s in doc["scenarios"] if s.get("observer")]
     gaps = [o["min_gap_m"] for o in ob if o["min_gap_m"] is not None]
+    moving = sum(o.get("contacts_observer_moving", 0) for o in ob)
     return (f"the observer touched another body in {sum(o['contacts'] for o in ob)} of "
-            f"{sum(o['trials'] for o in ob)} {what} (smallest gap {min(gaps) if gaps else '-'} m, "
-            f"surface to surface)")
+            f"{sum(o['trials'] for o in ob)} {what}, moving toward it in {moving} (smallest gap "
+            f"{min(gaps) if gaps else '-'} m, surface to surface)")
 
 
 def scenario_truth(sc) -> str:

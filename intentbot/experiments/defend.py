@@ -51,6 +51,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from intentbot.experiments.scenario import MOVING_M_S
 from robot.field import FieldSpec
 
 log = logging.getLogger(__name__)
@@ -68,7 +69,6 @@ EXTRA_ROWS = (("PassToTeammate1-round", "pass_teammate1_round"), ("PassToTeammat
 #: Every row ``--rows`` may name, in table order.
 ALL_ROWS = ROWS + EXTRA_ROWS
 TOUCH_MARGIN_M = 0.02
-MOVING_M_S = 0.05
 PERFORMER_HZ = 30.0
 TRAJ_HZ = 10.0
 #: Longest wait (wall s) for the defender to see the performer and the ball before the play.

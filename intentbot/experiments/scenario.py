@@ -659,26 +659,72 @@ class TrialResult:
     observer_gap_m: float | None = None
     #: The body of that smallest gap ("performer", "teammate1", "ball", ...).
     observer_gap_to: str | None = None
+    #: Every contact of the observer with another body (:class:`ContactLog`'s records).
+    observer_touches: list = field(default_factory=list)
 
 
 #: A gap (m, surface to surface) at or below this is a contact: the bodies touch (the physics
 #: keeps rigid bodies from overlapping, so touching bodies read a few mm apart at most).
 CONTACT_M = 0.01
+#: A body moving faster than this (m/s) toward another is moving toward it (scoring only).
+MOVING_M_S = 0.05
 
 
-def body_gap(state, robot: str = "observer") -> tuple[float, str] | None:
-    """The smallest surface-to-surface gap (m) between ``robot``'s body and any other body of
-    ``state`` (a :class:`sim_backend.state.WorldState`: every other robot, each teammate, the
-    ball), and which body; None when there is no other body. Ground truth, for scoring only."""
+def body_gaps(state, robot: str = "observer") -> list[tuple[float, str, tuple[float, float]]]:
+    """Every other body of ``state`` (a :class:`sim_backend.state.WorldState`: every other robot,
+    each teammate, the ball) as (surface-to-surface gap to ``robot``'s body in m, its name, its
+    centre in the field frame); empty without ``robot``. Ground truth, for scoring only."""
     me = state.robots.get(robot)
     if me is None:
-        return None
+        return []
     f = state.field
     others = [(name, (p.x, p.y), f.robot_radius) for name, p in state.robots.items() if name != robot]
     others += [(name, xy, f.teammate_radius) for name, xy in state.teammates.items()]
     others.append(("ball", state.ball, f.ball_radius))
-    gaps = [(math.hypot(xy[0] - me.x, xy[1] - me.y) - r - f.robot_radius, name) for name, xy, r in others]
+    return [(math.hypot(xy[0] - me.x, xy[1] - me.y) - r - f.robot_radius, name, xy) for name, xy, r in others]
+
+
+def body_gap(state, robot: str = "observer") -> tuple[float, str] | None:
+    """The smallest gap of :func:`body_gaps` (m) and which body; None when there is no other
+    body."""
+    gaps = [(g, name) for g, name, _ in body_gaps(state, robot)]
     return min(gaps) if gaps else None
+
+
+class ContactLog:
+    """The observer's contacts over a trial (scoring only): each time a body's gap first falls to
+    :data:`CONTACT_M`, a record of the ``body``, ``t_s``, the observer's ground speed toward it
+    (``observer_toward_m_s``, from its true positions over the last ``window_s``) and
+    ``observer_moving_toward`` (that speed above :data:`MOVING_M_S`: False means the body came to
+    an observer that stood or moved away, e.g. a performer, which does not know it is there)."""
+
+    def __init__(self, window_s: float = 0.2):
+        from collections import deque
+
+        self.window_s = float(window_s)
+        self.touches: list[dict] = []
+        self._history = deque()  # (t, x, y) of the observer
+        self._touching: set[str] = set()
+
+    def update(self, state, t: float, robot: str = "observer") -> None:
+        me = state.robots.get(robot)
+        if me is None:
+            return
+        h = self._history
+        h.append((t, me.x, me.y))
+        while len(h) > 2 and t - h[1][0] >= self.window_s:
+            h.popleft()
+        for gap, name, xy in body_gaps(state, robot):
+            touching = gap <= CONTACT_M
+            if touching and name not in self._touching:
+                (t0, x0, y0), dt = h[0], t - h[0][0]
+                d = math.hypot(xy[0] - me.x, xy[1] - me.y)
+                toward = 0.0
+                if dt > 1e-6 and d > 1e-9:
+                    toward = ((me.x - x0) * (xy[0] - me.x) + (me.y - y0) * (xy[1] - me.y)) / (d * dt)
+                self.touches.append({"body": name, "t_s": round(t, 3), "observer_toward_m_s": round(toward, 3),
+                                     "observer_moving_toward": toward > MOVING_M_S})
+            (self._touching.add if touching else self._touching.discard)(name)
 
 
 def expected_answer(truth: str) -> str | None:
@@ -862,6 +908,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     series = {"t": [], "V": {n: [] for n in modules.names}, "g": {n: [] for n in modules.names},
               "intention": {"value": [], "transition": []}} if record else None
     closest: tuple[float, str] | None = None  # the observer's smallest gap to a body (scoring only)
+    contacts = ContactLog()
     try:
         for i in range(n_frames):
             state = world.snapshot()
@@ -869,6 +916,7 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
             gap = body_gap(state)
             if gap is not None and (closest is None or gap < closest):
                 closest = gap
+            contacts.update(state, t)
             for k in range(len(specs)):
                 pose = state.robots[robots[k]]
                 if start_xy[k] is None:
@@ -948,7 +996,8 @@ def run_trial(scenario: Scenario, seed: int, *, camera: str = "geometric", modul
     all_times = [x for ts in times for x in ts]
     return TrialResult(scenario.name, scenario.truth, seed, max(all_times) if all_times else 0.0, results[0].task_done,
                        results[0].methods, series, dropped, results,
-                       round(closest[0], 4) if closest else None, closest[1] if closest else None)
+                       round(closest[0], 4) if closest else None, closest[1] if closest else None,
+                       contacts.touches)
 
 
 def believed_estimate(now, last, t: float, hold_s: float):
