@@ -414,6 +414,28 @@ def test_a_wheel_that_turns_the_other_way_is_a_stall_that_names_the_direction(ma
     assert node == 2 and "other way" in reason and "motors.direction" in reason
 
 
+def test_a_slow_ramp_through_a_reversal_is_no_stall(manual):
+    """A node ramping at 4 rev/s^2 takes 1 s from +2 to -2 rev/s, below 0.1 rev/s the way it is
+    sent for about 0.5 s: the stall check waits what the ramp needs on top of stall_s. Held, the
+    wheel is still a stall, the ramp's time later."""
+    nodes = [SimulatedODriveNode(i, vel_ramp_rate=4.0) for i in IDS]
+    r = manual(nodes=nodes, input_mode="vel_ramp", stall_s=0.4, ramp_rate=4.0)
+    r.arm()
+    for v in (2.0, -2.0, 2.0, -2.0):
+        for _ in range(150):
+            r.drv.set_wheel_velocities([v, v, v])
+            r.cycle()
+    assert not r.faults and all(n.velocity == -2.0 for n in nodes)
+    nodes[0].set_blocked()
+    t0 = r.clock.now()
+    while not r.faults and r.clock.now() - t0 < 3.0:
+        r.drv.set_wheel_velocities([2.0, 2.0, 2.0])
+        r.cycle()
+    t_fault, node, reason = r.faults[0]
+    assert node == 0 and "stalled" in reason
+    assert t_fault - t0 <= 0.4 + 2.0 / 4.0 + 0.03  # stall_s + the ramp from 0 to 2 rev/s
+
+
 def test_the_stall_check_is_off_at_zero_and_its_bounds_are_checked(manual, can_channel):
     r = manual(stall_s=0.0)
     r.arm()
@@ -569,6 +591,14 @@ def test_from_config(can_channel):
         with ODriveWheelMotors.from_config(cfg, bus) as drv:
             assert drv.node_ids == cfg.motors.node_ids and drv.max_wheel_speed == cfg.base.max_wheel_speed
             assert drv.period == pytest.approx(1.0 / cfg.motors.control_rate_hz)
+            assert (drv.stall_s, drv.stall_command, drv.stall_speed) == (cfg.motors.stall_s, cfg.motors.stall_command,
+                                                                        cfg.motors.stall_speed)
+            assert drv.ramp_rate == cfg.motors.vel_ramp_rate and cfg.motors.input_mode == "vel_ramp"
+        from dataclasses import replace
+
+        off = replace(cfg, motors=replace(cfg.motors, stall_s=0.0, input_mode="passthrough"))
+        with ODriveWheelMotors.from_config(off, bus) as drv:
+            assert drv.stall_s == 0.0 and drv.ramp_rate == float("inf")
     finally:
         bus.shutdown()
 

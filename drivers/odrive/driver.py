@@ -95,7 +95,8 @@ class ODriveWheelMotors:
                  input_mode: str = "vel_ramp", clock=None, max_wheel_speed: float = float("inf"),
                  arm_timeout_s: float = 2.0, on_fault: Callable[[int | None, str], None] | None = None,
                  realtime_priority: int | None = None, setpoint_timeout_s: float = 0.1, threaded: bool = True,
-                 stall_s: float = 0.5, stall_command: float = 0.5, stall_speed: float = 0.1):
+                 stall_s: float = 0.5, stall_command: float = 0.5, stall_speed: float = 0.1,
+                 ramp_rate: float = float("inf")):
         ids = [int(n) for n in node_ids]
         if not ids or len(set(ids)) != len(ids) or not all(0 <= n <= p.MAX_NODE_ID for n in ids):
             raise ValueError(f"node ids must be distinct, in 0..{p.MAX_NODE_ID}, got {list(node_ids)}")
@@ -126,8 +127,13 @@ class ODriveWheelMotors:
         self.threaded = bool(threaded)
         #: The stall check (0 s: off): a wheel sent at least ``stall_command`` rev/s that turns
         #: slower than ``stall_speed`` rev/s that way (its encoder estimate, younger than
-        #: ``stall_s``) for ``stall_s`` s is a fault that latches.
+        #: ``stall_s``) for ``stall_s`` s, plus the time the node's ramp (``ramp_rate``, rev/s^2,
+        #: the firmware's vel_ramp_rate in vel_ramp mode; inf: none) needs from where the wheel
+        #: was to the setpoint (a reversal), is a fault that latches.
         self.stall_s, self.stall_command, self.stall_speed = float(stall_s), float(stall_command), float(stall_speed)
+        if not ramp_rate > 0:
+            raise ValueError(f"ramp_rate must be > 0 (inf: no ramp), got {ramp_rate}")
+        self.ramp_rate = float(ramp_rate)
 
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -136,7 +142,8 @@ class ODriveWheelMotors:
         self._heartbeats = [0] * len(ids)  # heartbeats received per node
         self._errors: dict[int, tuple[float, p.ErrorStatus]] = {}
         self._setpoints = [0.0] * len(ids)
-        self._stalled_since: list[float | None] = [None] * len(ids)  # s on clock, per wheel
+        #: Per wheel, while it looks stalled: (s on clock since when, its velocity then, rev/s).
+        self._stalled_since: list[tuple[float, float] | None] = [None] * len(ids)
         self._setpoint_stamp = self.clock.now()  # s on clock, when the setpoints were last given
         self._expired = False  # the setpoints are older than setpoint_timeout_s: zero on the bus
         self._phase = "configured"  # configured | arming | armed
@@ -160,7 +167,9 @@ class ODriveWheelMotors:
                       heartbeat_period_s=m.heartbeat_period_s, miss_periods=m.heartbeat_miss_periods,
                       input_mode=m.input_mode, max_wheel_speed=cfg.base.max_wheel_speed,
                       arm_timeout_s=m.arm_timeout_s, setpoint_timeout_s=m.setpoint_timeout_s,
-                      realtime_priority=getattr(m, "realtime_priority", 0) or None)
+                      realtime_priority=getattr(m, "realtime_priority", 0) or None,
+                      stall_s=m.stall_s, stall_command=m.stall_command, stall_speed=m.stall_speed,
+                      ramp_rate=m.vel_ramp_rate if m.input_mode == "vel_ramp" else float("inf"))
         kwargs.update(overrides)
         return cls(bus, m.node_ids, **kwargs)
 
@@ -484,10 +493,10 @@ class ODriveWheelMotors:
             if abs(cmd) < self.stall_command or not fresh or turning:
                 self._stalled_since[i] = None
                 continue
-            since = self._stalled_since[i]
-            if since is None:
-                self._stalled_since[i] = since = now
-            if out is None and now - since >= self.stall_s:
+            if self._stalled_since[i] is None:
+                self._stalled_since[i] = (now, s.velocity)
+            since, v0 = self._stalled_since[i]
+            if out is None and now - since >= self.stall_s + abs(cmd - v0) / self.ramp_rate:
                 out = (i, cmd, since, s.velocity)
         return out
 
