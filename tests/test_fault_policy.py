@@ -334,7 +334,9 @@ def test_a_stalled_wheel_stops_the_base_until_an_operator_activates(make_daemon)
     assert wait_for(lambda: all(abs(n.velocity) > 1.0 for n in nodes.values()), 3.0) is not None
     with d.sim.node_bus.lock:
         nodes[1].set_blocked()
+    t_block = time.monotonic()
     assert wait_for(lambda: d.base_latched, 3.0) is not None
+    took = time.monotonic() - t_block
     assert "stalled" in d.base_latched and not d.motors.armed and d.lifecycle.state is State.CONFIGURED
     base = d.health.snapshot()["base"]
     assert base.state is Health.FAULT and "stalled" in base.last_error
@@ -346,3 +348,4 @@ def test_a_stalled_wheel_stops_the_base_until_an_operator_activates(make_daemon)
     _activate_over_zenoh(d)  # the operator
     assert wait_for(lambda: d.lifecycle.state is State.ACTIVE and d.motors.armed, 3.0) is not None
     assert wait_for(lambda: all(abs(n.velocity) > 1.0 for n in nodes.values()), 3.0) is not None
+    print(f"\nwheel held while driven -> latched after {took:.3f} s (stall_s {d.cfg.motors.stall_s} s)")
