@@ -409,7 +409,9 @@ class WatchController:
             near = self._near(memory, e)
             a = push(near)
             vx, vy = vx - e.x / d * a, vy - e.y / d * a
-            braced = braced or near <= inner
+            # Braced for (which lets an escape go over ground not seen) only by where it was
+            # seen: the doubt widens the push, never a blind move.
+            braced = braced or d <= inner
             # A performer's velocity is as of its last sighting: only a fresh one says where it goes.
             bvx, bvy = velocities.get(k, (0.0, 0.0)) if e.age <= self.lost_s else (0.0, 0.0)
             v2 = bvx * bvx + bvy * bvy

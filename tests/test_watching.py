@@ -325,3 +325,19 @@ def test_a_step_round_a_hiding_body_over_unseen_ground_first_looks_there():
             break
     assert d.mode == "look_around" and math.hypot(d.twist.vx, d.twist.vy) > 0.0
     assert w.ground_seen(math.atan2(d.twist.vy, d.twist.vx))
+
+
+def test_a_body_only_doubted_near_is_no_reason_to_move_blind():
+    """A ball remembered 0.75 m away and unseen for 2 s may be 0.3 m nearer (its uncertainty
+    grew): that widens the push away from it, but does not brace the observer for it, so it
+    never moves over ground it has not seen for it."""
+    from inference.memory import ZERO
+
+    w = WatchController(HFOV, clearance_m=0.75, brace_m=0.55)
+    m = ObjectMemory(growth={"ball": 0.5})
+    m.observe("ball", 0.6, 0.45)
+    m.advance(ZERO, 2.0)
+    d = w.command(m)  # only what lies ahead was seen; away from the ball is back and right
+    assert d.twist.vx == 0.0 and d.twist.vy == 0.0
+    d = _looked_round(WatchController(HFOV, clearance_m=0.75, brace_m=0.55)).command(m)
+    assert d.twist.vx < 0.0 and d.twist.vy < 0.0  # all seen: it backs away from where it may be
