@@ -30,8 +30,9 @@ Rules, in order:
    ground whose sectors within ``way_half_rad`` of its direction (a body beside the path
    reaches into it) were all in view within ``seen_s``, else it turns to the nearest such
    direction within 75 degrees (only its part along the wanted one), else it is dropped: the
-   observer stands. The one exception is a body nearer than ``brace_m``, now or on its way
-   (a collision certain outweighs one possible): that escape goes on, seen or not, and a
+   observer stands. The one exception is a body nearer than ``brace_m`` where it was seen
+   (not where it may be by its uncertainty), now or on its way (a collision certain outweighs
+   one possible): that escape goes on, seen or not, and a
    performer coming nearly head-on (the observer within ``body_radius_m`` of its line of
    travel) is stepped aside from on the side that was seen, if only one was. A step round a
    body hiding the performer (rule 4) over ground not seen first turns to look at it.
