@@ -337,7 +337,9 @@ def test_a_stalled_wheel_stops_the_base_until_an_operator_activates(make_daemon)
     t_block = time.monotonic()
     assert wait_for(lambda: d.base_latched, 3.0) is not None
     took = time.monotonic() - t_block
-    assert "stalled" in d.base_latched and not d.motors.armed and d.lifecycle.state is State.CONFIGURED
+    # the supervisor latches, then leaves active and disarms
+    assert wait_for(lambda: d.lifecycle.state is State.CONFIGURED and not d.motors.armed, 2.0) is not None
+    assert "stalled" in d.base_latched
     base = d.health.snapshot()["base"]
     assert base.state is Health.FAULT and "stalled" in base.last_error
     assert wait_for(lambda: all_still(d), 2.0) is not None
