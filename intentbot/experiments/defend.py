@@ -51,7 +51,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from intentbot.experiments.scenario import MOVING_M_S
+from intentbot.experiments.scenario import MOVING_M_S, speed_toward
 from robot.field import FieldSpec
 
 log = logging.getLogger(__name__)
@@ -224,13 +224,8 @@ class TrialProbe:
         t_old, me_old, perf_old = self._history[0]
         t_new, _, perf_new = self._history[-1]
         dt = t_new - t_old
-        d = math.hypot(xy[0] - me[0], xy[1] - me[1])
-        nx, ny = ((xy[0] - me[0]) / d, (xy[1] - me[1]) / d) if d > 1e-9 else (0.0, 0.0)
-        toward = body_toward = 0.0
-        if dt > 1e-6:
-            toward = ((me[0] - me_old[0]) * nx + (me[1] - me_old[1]) * ny) / dt
-            if body == "performer":
-                body_toward = -((perf_new[0] - perf_old[0]) * nx + (perf_new[1] - perf_old[1]) * ny) / dt
+        toward = speed_toward(me_old, me, dt, xy)
+        body_toward = speed_toward(perf_old, perf_new, dt, me) if body == "performer" else 0.0
         return {"body": body, "t_s": round(rel, 3), "defender_toward_m_s": round(toward, 3),
                 "body_toward_m_s": round(body_toward, 3), "defender_moving_toward": toward > MOVING_M_S}
 

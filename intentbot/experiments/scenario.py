@@ -691,6 +691,16 @@ def body_gap(state, robot: str = "observer") -> tuple[float, str] | None:
     return min(gaps) if gaps else None
 
 
+def speed_toward(before: tuple[float, float], now: tuple[float, float], dt: float, xy: tuple[float, float]) -> float:
+    """The speed (m/s) toward the point ``xy`` of a body that moved from ``before`` to ``now`` in
+    ``dt`` s (any common floor frame, m): its displacement along the line from ``now`` to
+    ``xy``; 0 when ``dt`` or that line is too short to tell. Scoring only."""
+    d = math.hypot(xy[0] - now[0], xy[1] - now[1])
+    if dt <= 1e-6 or d <= 1e-9:
+        return 0.0
+    return ((now[0] - before[0]) * (xy[0] - now[0]) + (now[1] - before[1]) * (xy[1] - now[1])) / (d * dt)
+
+
 class ContactLog:
     """The observer's contacts over a trial (scoring only): each time a body's gap first falls to
     :data:`CONTACT_M`, a record of the ``body``, ``t_s``, the observer's ground speed toward it
@@ -717,11 +727,8 @@ class ContactLog:
         for gap, name, xy in body_gaps(state, robot):
             touching = gap <= CONTACT_M
             if touching and name not in self._touching:
-                (t0, x0, y0), dt = h[0], t - h[0][0]
-                d = math.hypot(xy[0] - me.x, xy[1] - me.y)
-                toward = 0.0
-                if dt > 1e-6 and d > 1e-9:
-                    toward = ((me.x - x0) * (xy[0] - me.x) + (me.y - y0) * (xy[1] - me.y)) / (d * dt)
+                t0, x0, y0 = h[0]
+                toward = speed_toward((x0, y0), (me.x, me.y), t - t0, xy)
                 self.touches.append({"body": name, "t_s": round(t, 3), "observer_toward_m_s": round(toward, 3),
                                      "observer_moving_toward": toward > MOVING_M_S})
             (self._touching.add if touching else self._touching.discard)(name)
