@@ -136,7 +136,6 @@ class WatchController:
         self._clock = 0.0  # s of odometry (the sum of the dt given to moved)
         self._yaw = 0.0  # the observer's heading in the frame it started in (rad, odometry)
         self._seen_at: list[float | None] = [None] * SEEN_SECTORS  # clock when each sector was in view
-        self._braced = False
         self._unseen_s = 0.0
         self._dt = 0.0
         self._home = (0.0, 0.0)  # where the observer started, in its current frame (m)
@@ -284,7 +283,7 @@ class WatchController:
         else:
             self._unseen_s = 0.0
         wz = _clamp(wz, self.max_turn)
-        vx, vy = self._keep_clear(memory, velocities or {})
+        vx, vy, braced = self._keep_clear(memory, velocities or {})
         if step is not None:
             # The step round a hiding body goes on while keeping clear (which it only yields to:
             # no part of it toward a body inside the clearance), within max_speed of the two.
@@ -296,14 +295,14 @@ class WatchController:
         if vx or vy:
             # Only over ground seen; a way turned to must not lead toward a body either, nor off
             # the leash (each part is on its leash already), nor, so mended, off seen ground.
-            leash = self.escape_leash_m if self._braced else self.leash_m
+            leash = self.escape_leash_m if braced else self.leash_m
             wx, wy = self._seen_way(vx, vy)
             if (wx, wy) != (vx, vy):
                 wx, wy = self._leashed(*self._clear_of(memory, wx, wy), leash)
                 if (wx or wy) and not self.ground_seen(math.atan2(wy, wx)):
                     wx, wy = 0.0, 0.0
             if math.hypot(wx, wy) < 0.5 * math.hypot(vx, vy):
-                if self._braced:
+                if braced:
                     # A body on the observer, or on its way to it: a collision certain outweighs
                     # one possible; it escapes as it must, seen or not.
                     wx, wy = vx, vy
@@ -390,9 +389,10 @@ class WatchController:
                 out.append(b)
         return out
 
-    def _keep_clear(self, memory: ObjectMemory, velocities: dict[str, tuple[float, float]]) -> tuple[float, float]:
+    def _keep_clear(self, memory: ObjectMemory, velocities: dict[str, tuple[float, float]]) -> tuple[float, float, bool]:
         """The translation (vx, vy m/s, robot frame) that keeps clear of every remembered body
-        (rule 1 of the module docstring); (0, 0) when none is near."""
+        (rule 1 of the module docstring); (0, 0) when none is near. Third: whether a body seen
+        within ``brace_m``, now or on its way, braces the observer (its escape may go blind)."""
         vx = vy = 0.0
         inner = min(self.brace_m, self.clearance_m - 1e-6)
         braced = escaping = False
@@ -443,12 +443,11 @@ class WatchController:
             vx, vy = vx - bvy / v * sign * a, vy + bvx / v * sign * a
             escaping = True
             braced = braced or dp <= inner
-        self._braced = braced
         n = math.hypot(vx, vy)
         if n <= 1e-9:
-            return 0.0, 0.0
+            return 0.0, 0.0, braced
         top = self.escape_speed if escaping or braced else self.max_speed
         vx, vy = vx / n * top * min(1.0, n), vy / n * top * min(1.0, n)
         # The leash: no translation that takes the observer farther than leash_m from home,
         # except away from a body already braced for (up to escape_leash_m).
-        return self._leashed(vx, vy, self.escape_leash_m if braced else self.leash_m)
+        return (*self._leashed(vx, vy, self.escape_leash_m if braced else self.leash_m), braced)
