@@ -20,7 +20,9 @@ runner thread, and :class:`TrialProbe` watches the ground truth every physics st
 
 Outcome: **blocked** when the ball touches the defender (centres closer than robot + ball radius
 + :data:`TOUCH_MARGIN_M`) before it reaches its target: the goal (wholly in it) or the teammate
-(centre within :data:`intentbot.experiments.scenario.PASS_REACH_M`); ``start_s`` the time from
+(centre within :data:`intentbot.experiments.scenario.PASS_REACH_M`); a blocked trial goes on for
+:data:`AFTER_BLOCK_S`, counting touches only (the performer walks on after its ball, and a
+defender that stood its ground for the ball must still get out of its way); ``start_s`` the time from
 t = 0 until the defender's body speed first exceeds :data:`MOVING_M_S`; ``collisions`` the
 number of times the defender touched the performer or a teammate (centres closer than the radii
 + :data:`TOUCH_MARGIN_M`); ``touches`` one record per such touch: the ``body`` touched, ``t_s``,
@@ -69,6 +71,9 @@ EXTRA_ROWS = (("PassToTeammate1-round", "pass_teammate1_round"), ("PassToTeammat
 #: Every row ``--rows`` may name, in table order.
 ALL_ROWS = ROWS + EXTRA_ROWS
 TOUCH_MARGIN_M = 0.02
+#: A trial goes on this long (s, simulated) after its block, watching for touches only: the
+#: performer does not know the defender is there and walks on after its ball.
+AFTER_BLOCK_S = 2.0
 PERFORMER_HZ = 30.0
 TRAJ_HZ = 10.0
 #: Longest wait (wall s) for the defender to see the performer and the ball before the play.
@@ -130,6 +135,14 @@ def reveal_times(traj: dict, truth: str, targets: dict) -> tuple[float | None, f
     return reveal, moved
 
 
+def until(traj: dict, t_s: float | None) -> dict:
+    """``traj`` (a :class:`TrialOutcome` trajectory) up to and including ``t_s`` (s; None: all)."""
+    if t_s is None:
+        return traj
+    n = sum(1 for t in traj["t"] if t <= t_s + 1e-9)
+    return {k: v[:n] for k, v in traj.items()}
+
+
 def row_targets(layout, field: FieldSpec | None = None) -> dict:
     """Each row's intention (a shot or a pass) -> where it sends the ball (m, field frame) in
     ``layout``: the goal's mouth centre, or the teammate (the targets of
@@ -160,6 +173,8 @@ class TrialProbe:
         self.done = threading.Event()
         self.t0: float | None = None
         self.blocked = self.reached = False
+        #: When the ball first touched the defender (s from t = 0; None: never)
+        self.blocked_at_s: float | None = None
         self.start_s: float | None = None
         self.collisions = 0
         self.touches: list[dict] = []
@@ -208,9 +223,12 @@ class TrialProbe:
                 self.collisions += 1
                 self.touches.append(self._touch(name, (me.x, me.y), xy, rel))
             (self._touching.add if touching else self._touching.discard)(name)
+        if self.blocked:
+            if rel >= self.blocked_at_s + AFTER_BLOCK_S:
+                self.done.set()
+            return
         if math.hypot(bx - me.x, by - me.y) < s.robot_radius + s.ball_radius + TOUCH_MARGIN_M:
-            self.blocked = True
-            self.done.set()
+            self.blocked, self.blocked_at_s = True, rel
             return
         if self._arrived(world, bx, by):
             self.reached = True
@@ -310,7 +328,7 @@ def run_defend_trial(scenario, row: str, strategy: str, seed: int, *, camera: st
         counters = dict(daemon.counters)
     finally:
         daemon.stop("trial over")
-    reveal, moved = reveal_times(probe.traj, scenario.truth, row_targets(layout))
+    reveal, moved = reveal_times(until(probe.traj, probe.blocked_at_s), scenario.truth, row_targets(layout))
     return TrialOutcome(row, strategy, seed, probe.blocked and not probe.reached, probe.reached, probe.start_s,
                         probe.collisions, round(world_t - (probe.t0 or world_t), 3), ready, probe.traj, counters,
                         probe.touches, reveal, moved)
