@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from intentbot.roles.defender import (FIELD, Decision, DefenderParams, DefenderRole, Scene, approach_limit, ball_at_rest,
-                                      base_twist, blocking_point, clearance, decide, drive_twist, intercept_point,
-                                      keep_out, obstacles)
+                                      ball_leads, base_twist, blocking_point, clearance, decide, drive_twist,
+                                      intercept_point, keep_out, obstacles)
 from intentbot.safety import BaseArbiter, Limits
 from robot.camera_model import project_field_points
 from robot.config import ConfigError, load_config
@@ -261,8 +261,15 @@ def _track(name, tid, xy, pose, stamp):
     and lowest row projected through the camera model (the object's near contact point)."""
     import numpy as np
 
+    from robot.camera_model import sphere_centre_beyond
+
     r = {"ball": 0.11, "performer": 0.2}.get(name, 0.0)
     d = math.dist(xy, pose[:2])
+    if name == "ball":  # a sphere's lowest row lands just short of the point below its centre
+        back = 0.0
+        for _ in range(20):
+            back = sphere_centre_beyond(d - back - MOUNT.forward, r, MOUNT.height)
+        r = back
     near = (xy[0] - (xy[0] - pose[0]) / d * r, xy[1] - (xy[1] - pose[1]) / d * r)
     px, _ = project_field_points(np.array([[near[0], near[1], 0.0]]), pose[0], pose[1], pose[2], MOUNT, INTR)
     u, v = float(px[0, 0]), float(px[0, 1])
@@ -444,6 +451,49 @@ def test_a_performer_walking_in_below_the_image_bottom_is_ranged_by_its_width_an
     assert -vx > 0.15  # coming at the defender (at 0.3 m/s)
     tw = drive_twist(role.scene(1.0), Decision(None, 0.0, "hold"), P)
     assert tw.vx < -0.15  # it gives way
+
+
+def test_a_ball_rolling_in_below_the_image_bottom_is_ranged_by_its_size_and_known_to_roll():
+    """The geometric camera sees the ball roll straight at the defender from 0.7 m to 0.34 m at
+    0.45 m/s; from about 0.4 m its floor contact is below the image. Ranged by its size it is kept
+    within 0.06 m of where it is and known to roll at the defender (held at its last range it
+    read as at rest, and the defender did not stand for it)."""
+    from robot.field import Pose2D
+    from sim_backend.geometric_camera import measure
+    from sim_backend.state import WorldState
+
+    role = DefenderRole(MOUNT, INTR)
+    cut = 0
+    for k in range(9):
+        t = 0.1 * k
+        x = 0.7 - 0.45 * t
+        state = WorldState(robots={"observer": Pose2D(0.0, 0.0, 0.0)}, ball=(x, 0.03),
+                           teammates={"teammate1": (2.5, 1.8), "teammate2": (2.8, 1.8)})
+        d = next(d for d in measure(state, "observer", MOUNT, INTR).detections if d.name == "ball")
+        cut += d.bottom >= INTR.height - 1.5
+        tr = Track(1, "ball", TrackStatus.CONFIRMED, d.u, d.v, d.bottom, d.bbox[2], d.bbox[3], age_s=1.0,
+                   since_seen_s=0.0)
+        role.on_tracks(TrackFrame(t, k + 1, INTR.width, INTR.height, (tr,)), t)
+        assert math.dist(role.memory.pos["ball"], (x, 0.03)) < 0.06, (t, role.memory.pos["ball"])
+    assert cut >= 2  # the last frames' contact is below the image
+    assert not ball_at_rest(role.scene(0.8), P) and -role.memory.ball_vel[0] > 0.3
+
+
+def test_the_defender_faces_so_that_a_near_ball_shows_whole():
+    """The performer straight ahead 0.9 m away, the ball 0.45 m away 12 deg to its left (its disc
+    spans 14 deg either way), a teammate 35 deg to the right: turning right far enough to see the
+    teammate would put the ball's left rim out of the view; a ball cut by the image side is not
+    measured. It faces so that the ball shows whole (the ball counts twice, the teammate once)."""
+    from intentbot.roles.defender import HALF_VIEW, _facing
+
+    b = math.radians(12.0)
+    mate = (2.0 * math.cos(math.radians(-35.0)), 2.0 * math.sin(math.radians(-35.0)))
+    sc = Scene((0.0, 0.0, 0.0), ball=(0.45 * math.cos(b), 0.45 * math.sin(b)), performer=(0.9, 0.0),
+               objects={"teammate1": mate})
+    h = _facing(sc)
+    assert abs(b - h) + math.asin(FIELD.ball_radius / 0.45) <= HALF_VIEW + 1e-9
+    far = dataclasses.replace(sc, ball=(3.0 * math.cos(b), 3.0 * math.sin(b)))
+    assert _facing(far) < -math.radians(5.0)  # a far ball fits either way: the teammate is brought in too
 
 
 def test_an_oracle_not_told_yet_holds_and_acts_once_told():
@@ -639,6 +689,122 @@ def test_a_rolling_ball_is_met_not_kept_out_of():
             assert vy > 0.1 and vx > 0.0  # into the line, ahead of the ball
     assert targets[(0.0, 0.0)] >= P.standoff_max - 1e-6  # at rest: the farthest (no way there clears the ball)
     assert targets[(0.45, 0.0)] <= P.standoff_min + 0.15 < P.standoff_max  # rolling: in the ball's way
+
+
+def test_a_blocking_defender_stands_its_ground_for_a_ball_dribbled_at_it():
+    """At its blocking point, the performer 0.65 m away dribbling the ball at it at 0.45 m/s (the
+    ball between them, 0.35 m from the defender): the defender stands, since the ball meets it
+    before the performer can (a defender that backed off as fast as the performer came kept the
+    ball 2-3 cm short of it the whole way to the goal). It gives way as before once that ball has
+    met it, when the ball lies off the performer's way, when the ball is at rest, when it holds
+    (nothing to block), and inside the performer's keep-out disc itself."""
+    pose, perf, pv = (0.0, 0.0, 0.0), (0.65, 0.0), (-0.45, 0.0)
+    block = Decision((0.0, 0.0), 0.0, "t")
+
+    def back(ball, ball_vel=(-0.45, 0.0), decision=block, performer=perf):
+        sc = Scene(pose, ball=ball, ball_vel=ball_vel, performer=performer, performer_vel=pv)
+        return -_odometry_velocity(pose, drive_twist(sc, decision, P, avoid_ball=ball_at_rest(sc, P)))[0]
+
+    assert ball_leads(Scene(pose, ball=(0.35, 0.0), ball_vel=(-0.45, 0.0)), P, perf, pose[:2])
+    assert abs(back((0.35, 0.0))) < 1e-9  # it stands for the ball
+    assert abs(back((0.35, 0.1))) < 1e-9  # a ball a little off the line still meets it
+    assert back((0.32, 0.0)) >= 0.45 - 1e-9  # the ball has met it: it gives way
+    assert back((0.35, 0.0), ball_vel=(0.45, 0.0)) >= 0.45 - 1e-9  # a ball going the other way
+    assert back((0.35, 0.4)) >= 0.45 - 1e-9  # a ball off the performer's way
+    assert back((0.35, 0.0), ball_vel=(0.0, 0.0)) >= 0.45 - 1e-9  # at rest
+    assert back((0.35, 0.0), decision=Decision(None, 0.0, "hold")) > 0.0  # holding: nothing to block
+    assert back((0.25, 0.0), performer=(0.5, 0.0)) >= 0.45 - 1e-9  # inside the keep-out disc
+
+
+def test_ahead_of_a_rolling_ball_the_blocking_point_is_where_the_defender_stands():
+    """On the line 0.3 m ahead of the ball: at rest the point keeps ``standoff_min`` from it; once
+    the ball rolls at the defender it stands where it is (a point kept 0.6 m from a ball rolling
+    at it recedes as fast as the ball comes). And with the performer dribbling that ball at it,
+    the decision's target keeps out of the performer's disc only, not its slide band, so the
+    ball can meet it; a ball at rest leaves the target outside the band."""
+    ball, goal = (0.0, 0.0), (3.0, 0.0)
+    me = (0.3, 0.02)
+    still = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max)
+    rolling = blocking_point(me, ball, goal, P.standoff_min, P.standoff_max, rolling=True)
+    assert abs(still[0] - P.standoff_min) < 1e-9 and abs(rolling[0] - 0.3) < 1e-9
+    perf = (-0.31, 0.0)
+    for vel, near in (((0.45, 0.0), True), ((0.0, 0.0), False)):
+        sc = Scene((0.38, 0.0, math.pi), ball=ball, ball_vel=vel, performer=perf, performer_vel=vel,
+                   objects={"yellow_goal": goal})
+        d = decide("oracle", "ShootYellow", sc, P)
+        gap = math.dist(d.target_xy, perf)
+        if near:
+            assert math.dist(d.target_xy, sc.pose[:2]) < 0.02  # it stands in the ball's way
+            assert P.keepout_performer - 1e-9 <= gap < P.keepout_performer + clearance(P)
+        else:
+            assert gap >= P.keepout_performer + clearance(P) - 1e-9
+
+
+def test_a_ball_held_where_it_was_last_seen_whole_is_no_reason_to_stand():
+    """A ball rolling at the defender, then cut by the image's side: the memory holds it where it
+    was last seen whole, so its place is no fresh measurement (``Scene.ball_measured``), and
+    the defender does not stand its ground for it (it may have met the defender already)."""
+    role = DefenderRole(MOUNT, INTR)
+    pose = (0.0, 0.0, 0.0)
+    role.set_pose(pose, 0.0)
+    for k in range(4):
+        t = 0.1 * k
+        tracks = (_track("ball", 1, (0.9 - 0.45 * t, 0.0), pose, t), _track("performer", 2, (1.21 - 0.45 * t, 0.0), pose, t))
+        role.on_tracks(TrackFrame(t, k + 1, 320, 240, tracks), t)
+    sc = role.scene(0.3)
+    assert sc.ball_measured and not ball_at_rest(sc, P)
+    cut = Track(1, "ball", TrackStatus.CONFIRMED, 4.0, 150.0, 200.0, 10, 60, age_s=1.0, since_seen_s=0.0)
+    role.on_tracks(TrackFrame(0.6, 9, 320, 240, (cut, _track("performer", 2, (0.6, 0.0), pose, 0.6))), 0.6)
+    sc = role.scene(0.6)
+    assert not sc.ball_measured
+    assert not ball_leads(sc, P, sc.performer, pose[:2])
+
+
+def test_a_boxed_defender_slides_out_of_the_way_of_a_performer_that_walks_on():
+    """Blocking a pass, a teammate right behind it and the performer walking on at it inside its
+    slide band: backing off would close on the teammate, so it slides along the performer's rim
+    out of its line of travel (before, it stood and was walked into), never toward the teammate."""
+    pose = (0.0, 0.0, 0.0)
+    sc = Scene(pose, performer=(0.62, 0.05), performer_vel=(-0.35, 0.0), objects={"teammate1": (-0.6, 0.0)})
+    tw = drive_twist(sc, Decision((0.0, 0.0), 0.0, "t"), P)
+    vx, vy = _odometry_velocity(pose, tw)
+    assert vy < -0.2  # out of the line, to the side it is on (below the performer's line of travel)
+    assert vx >= -approach_limit(0.6, P.keepout_teammate, P) - 1e-9  # not closing on the teammate
+    assert math.hypot(vx, vy) <= P.max_speed + 1e-9
+
+
+def test_a_dribble_at_a_blocking_defender_meets_the_ball_and_never_the_performer_in_closed_loop():
+    """Closed loop (50 ms steps, the base's 1 m/s^2, the performer known 0.1 s late, its velocity
+    low-passed): the performer dribbles the ball along -x at 0.45 m/s (the ball 0.31 m ahead of its
+    centre) at a defender on its blocking point, unaware of it; once the ball meets the defender it
+    rolls off to the side and the performer walks on. The ball meets the defender, and the bodies
+    never touch."""
+    dt, lag, tau, speed, reach = 0.05, 0.1, 0.25, 0.45, FIELD.robot_radius + FIELD.ball_radius
+    me, vel, perf = [0.0, 0.0], [0.0, 0.0], [1.5, 0.02]
+    ball, met, seen, est, old, closest = [1.19, 0.02], False, [], (0.0, 0.0), None, math.inf
+    for k in range(120):
+        perf[0] -= speed * dt
+        if met:
+            ball[1] += speed * dt  # it rolls off to the side
+        else:
+            ball = [perf[0] - 0.31, perf[1]]
+            met = math.dist(ball, me) < reach + 0.02
+        seen.append((k * dt, tuple(perf), tuple(ball)))
+        _, pe, be = [s for s in seen if s[0] <= k * dt - lag + 1e-9][-1] if k * dt >= lag else seen[0]
+        if old is not None:
+            est = tuple(v + dt / tau * ((a - b) / dt - v) for v, a, b in zip(est, pe, old))
+        old = pe
+        pose = (me[0], me[1], 0.0)
+        bv = (0.0, speed) if met else (-speed, 0.0)
+        sc = Scene(pose, ball=be, ball_vel=bv, performer=pe, performer_vel=est)
+        target = keep_out((0.0, 0.0), [(pe, P.keepout_performer)], clearance(P))
+        want = _odometry_velocity(pose, drive_twist(sc, Decision(target, math.pi, "t"), P, avoid_ball=False))
+        for i in range(2):
+            vel[i] += max(-dt, min(dt, want[i] - vel[i]))
+            me[i] += vel[i] * dt
+        closest = min(closest, math.dist(me, perf))
+    assert met
+    assert closest > 2 * FIELD.robot_radius + 0.02, closest
 
 
 def _watch_a_shot(seconds: float, ball_at, intention_at, goal, perf, strategy: str = "intention"):
@@ -929,6 +1095,22 @@ def test_the_probe_says_which_body_was_touched_and_who_moved():
     t = probe.touches[0]
     assert t["body"] == "performer" and not t["defender_moving_toward"] and abs(t["defender_toward_m_s"]) < 0.05
     assert 0.4 < t["body_toward_m_s"] < 0.6
+
+
+def test_a_blocked_trial_goes_on_watching_for_touches_after_its_block():
+    """A real PyBullet world: the performer dribbles the ball straight into a standing defender.
+    The ball's touch is the block; the trial does not end there but goes on for AFTER_BLOCK_S,
+    counting touches only (the performer walks on after its ball), and the block stands whatever
+    the ball does next."""
+    from intentbot.experiments.defend import AFTER_BLOCK_S
+    from robot.field import Pose2D, WorldLayout
+
+    lay = WorldLayout(performer=Pose2D(-1.2, 0.0, 0.0), observer=Pose2D(0.0, 0.0, math.pi), ball=(-0.85, 0.0),
+                      teammate1=(-1.0, 1.4), teammate2=(-1.0, -1.4))
+    probe = _probe_run(lay, Twist(), 0.5, seconds=20.0)
+    assert probe.blocked and not probe.reached and probe.blocked_at_s is not None
+    assert probe.traj["t"][-1] >= probe.blocked_at_s + AFTER_BLOCK_S - 0.11  # it went on after the block
+    assert probe.traj["t"][-1] < probe.blocked_at_s + AFTER_BLOCK_S + 0.5  # and then ended
 
 
 # --- the role in the config and the daemon ------------------------------------------------------------

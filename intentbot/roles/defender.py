@@ -5,7 +5,8 @@ the role started, moved by its own wheel odometry (:class:`robot.kinematics.Odom
 ODrive encoder estimates). Every position the role uses is the robot's own estimate in that frame:
 each object's floor contact point is found from its Kalman track's lowest image row and column
 through the camera model (:func:`robot.camera_model.pixel_to_floor`, the ground plane), moved out
-by the object's radius along the viewing ray, and put into the odometry frame at the robot's pose
+by the object's radius along the viewing ray (the ball's lowest row grazes it below its centre:
+:func:`robot.camera_model.sphere_centre_beyond`), and put into the odometry frame at the robot's pose
 when the frame was taken (its stamp, interpolated in the last :data:`POSE_HISTORY_S` of odometry,
 :meth:`DefenderRole.pose_at`; the frame arrives tens of milliseconds later) (:class:`ObjectMemory`).
 A ball whose box an image side cuts keeps the place it was last seen whole at (the sliver's column
@@ -20,14 +21,17 @@ The decision (:func:`decide`, pure) by strategy (:data:`STRATEGIES`):
 * ``intention`` (the inferred intention) and ``oracle`` (the true one, given at the start or
   told later, :meth:`DefenderRole.tell`; until then it holds as on unknown): on
   ShootBlue / ShootYellow the target is on the segment from the ball toward that goal, between
-  ``standoff_min`` and ``standoff_max`` m from the ball (and ``goal_margin`` in front of the
+  ``standoff_min`` and ``standoff_max`` m from the ball (ahead of a rolling ball, where the
+  defender stands on the line, however near; and ``goal_margin`` in front of the
   goal; a ball nearer the goal than that leaves room for is a lost shot, :func:`shot_lost`, and
   it holds while that ball rolls; a target that a body's keep-out moves within the robot's
   radius of the goal is none either): from the point of that segment nearest to the robot, the
   first it reaches ``lead_margin_s`` before a ball leaving now at ``ball_speed`` (or at its own
   speed along the line, when it rolls faster) would, on a straight path clear of a resting
   ball's keep-out (:func:`blocking_point`: a defender beside the ball gets ahead of it rather
-  than racing it along its path, pinned to the ball's keep-out); on PassToTeammate1/2 the same on the lane from
+  than racing it along its path, pinned to the ball's keep-out; while the ball the performer drives
+  leads it to that point, :func:`ball_leads`, the point keeps out of the performer's disc only,
+  not the slide band round it); on PassToTeammate1/2 the same on the lane from
   the ball to that teammate (short of the teammate's keep-out); on a GoTo intention or unknown
   it holds position and watches. A shot or pass inferred stands through GoTo or unknown answers
   for ``threat_memory_s``, and for as long as the ball is seen rolling toward its destination
@@ -49,7 +53,11 @@ running beside the defender can be overtaken, not only followed), it gives way t
 comes at it (the performer does not know it is there: it moves off at least as fast as the body
 comes, into a resting ball's keep-out if need be, never into another body's; holding, with
 nothing to block, it also steps along the rim out of the body's line of travel, so that a body
-walking on passes it rather than driving it before it into a goal's frame), and inside the disc
+walking on passes it rather than driving it before it into a goal's frame; boxed in by another
+robot behind it, it slides along the rim out of that line, backing only as far as it may;
+blocking, it stands its ground for a moving ball that comes at it in the way of a robot driving it,
+:func:`ball_leads`, until that ball has met it or the robot is inside its keep-out disc: the
+ball meets it first, and that is the block), and inside the disc
 it backs out, never toward another body; the ball is kept out of only while it is at rest
 (:func:`ball_at_rest`: a moving ball is what the defender blocks, and meeting it is the block);
 a body in the straight way to the target is passed on its tangent, ``detour_margin`` outside the
@@ -154,8 +162,8 @@ class Decision:
 class Scene:
     """What the defender knows now, odometry frame: its own ``pose`` (x m, y m, heading rad),
     the ``ball`` and its velocity ``ball_vel`` (m/s; None: unknown), the ``performer`` and the
-    static ``objects`` (name -> (x, y) m), and the performer's velocity ``performer_vel`` (m/s;
-    None: unknown)."""
+    static ``objects`` (name -> (x, y) m), the performer's velocity ``performer_vel`` (m/s;
+    None: unknown), and whether the ball's place is a fresh measurement (``ball_measured``)."""
 
     pose: tuple[float, float, float]
     ball: XY | None = None
@@ -163,6 +171,9 @@ class Scene:
     performer: XY | None = None
     objects: dict[str, XY] = field(default_factory=dict)
     performer_vel: XY | None = None
+    #: whether ``ball`` was measured within :data:`MEASURED_S` (not only held where it was last
+    #: seen whole, as a ball cut by an image side is)
+    ball_measured: bool = True
 
 
 def _wrap(a: float) -> float:
@@ -184,14 +195,18 @@ def _facing(scene: Scene) -> float | None:
         return None
     x, y, _ = scene.pose
     bp = math.atan2(scene.performer[1] - y, scene.performer[0] - x)
-    others = [(scene.ball, 2.0)] if scene.ball is not None else []
-    others += [(p, 1.0) for p in scene.objects.values()]
-    bearings = [(math.atan2(p[1] - y, p[0] - x), w) for p, w in others]
+    others = [(scene.ball, 2.0, FIELD.ball_radius)] if scene.ball is not None else []
+    others += [(p, 1.0, 0.0) for p in scene.objects.values()]
+    # (bearing, weight, angular half-width): a near ball counts only when it shows whole (a ball
+    # a side of the image cuts keeps the place it was last seen whole at, so one dribbled at the
+    # defender from the view's edge would not be seen coming).
+    bearings = [(math.atan2(p[1] - y, p[0] - x), w, math.asin(min(1.0, r / max(math.hypot(p[0] - x, p[1] - y), 1e-9))))
+                for p, w, r in others]
     best, best_score = bp, -1.0
     steps = 11
     for i in range(-steps, steps + 1):
         h = bp + PERFORMER_OFF_AXIS * i / steps
-        score = sum(w for b, w in bearings if abs(_wrap(b - h)) <= HALF_VIEW) - 0.01 * abs(i) / steps
+        score = sum(w for b, w, half in bearings if abs(_wrap(b - h)) + half <= HALF_VIEW) - 0.01 * abs(i) / steps
         if score > best_score:
             best, best_score = h, score
     return _wrap(best)
@@ -252,7 +267,7 @@ def keep_out(target: XY, discs: list[tuple[XY, float]], margin: float = 0.0) -> 
 
 def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed: float | None = None,
                    ball_speed: float = 0.5, margin_s: float = 0.3, clear_m: float = 0.0, step: float = 0.05,
-                   on_line_m: float = 0.2) -> XY:
+                   on_line_m: float = 0.2, rolling: bool = False) -> XY:
     """A point of the segment from ``ball`` toward ``dest`` between ``s_min`` and ``s_max`` m from
     the ball (m, one frame). Without ``speed``: the one nearest to ``me``. With the defender's
     ``speed`` (m/s): the first one from that nearest point toward ``dest`` that the defender
@@ -260,7 +275,9 @@ def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed
     path that passes no nearer than ``clear_m`` to the ball; else the farthest (a defender beside
     the ball gets ahead of it instead of racing it along its path). A defender already on the
     line (within ``on_line_m``) ahead of the ball stands its ground: the nearest point (being hit
-    there is the block). A destination nearer than ``s_min`` gives the midpoint of ball and
+    there is the block); ahead of a ``rolling`` ball it stands where it is, however near the ball
+    (a point kept ``s_min`` from a ball that rolls at it recedes as fast as the ball comes, and the
+    ball never meets it). A destination nearer than ``s_min`` gives the midpoint of ball and
     destination."""
     dx, dy = dest[0] - ball[0], dest[1] - ball[1]
     n = math.hypot(dx, dy)
@@ -274,6 +291,8 @@ def blocking_point(me: XY, ball: XY, dest: XY, s_min: float, s_max: float, speed
     s_me = (me[0] - ball[0]) * ux + (me[1] - ball[1]) * uy
     s = max(lo, min(hi, s_me))
     on_line = s_me >= 0.0 and abs((me[0] - ball[0]) * uy - (me[1] - ball[1]) * ux) <= on_line_m
+    if on_line and rolling:
+        s = min(hi, s_me)
     if speed is not None and speed > 0.0 and ball_speed > 0.0 and not on_line:
         while s < hi:
             px, py = ball[0] + s * ux, ball[1] + s * uy
@@ -349,9 +368,20 @@ def decide(strategy: str, intention: str | None, scene: Scene, params: DefenderP
         ux, uy = (dest[0] - scene.ball[0]) / max(far, 1e-6), (dest[1] - scene.ball[1]) / max(far, 1e-6)
         speed = max(speed, scene.ball_vel[0] * ux + scene.ball_vel[1] * uy)
     p = blocking_point(me, scene.ball, dest, params.standoff_min, max(s_max, 0.05), params.max_speed,
-                       speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0)
+                       speed, params.lead_margin_s, params.keepout_ball + params.slide_margin if rest else 0.0,
+                       rolling=not rest)
     reason = f"{intention}: block the {what} line ball -> {dest_name}"
-    p = keep_out(p, obstacles(scene, params, ball=rest), clearance(params))
+    discs = obstacles(scene, params, ball=rest)
+    if scene.performer is not None and ball_leads(scene, params, scene.performer, p):
+        # The ball the performer drives lies between it and the point: the ball meets the
+        # defender there before the performer can, so the point keeps out of the performer's
+        # disc itself, not of the slide band round it (the ball meets it with the performer's
+        # centre some 0.62 m away; the band reaches 0.74 m, and a point kept outside it receded
+        # before the dribble as fast as the performer came).
+        p = keep_out(p, [d for d in discs if d[0] != scene.performer], clearance(params))
+        p = keep_out(p, [(scene.performer, params.keepout_performer)])
+    else:
+        p = keep_out(p, discs, clearance(params))
     if what == "shot" and math.hypot(p[0] - dest[0], p[1] - dest[1]) < FIELD.robot_radius:
         # moved out of a body's keep-out so far toward the goal that the defender's body would
         # reach into its mouth: no block there either (moved less, it stays a block)
@@ -400,6 +430,37 @@ def ball_at_rest(scene: Scene, params: DefenderParams) -> bool:
     the defender blocks: meeting it is the block, and a defender that kept clear of a moving ball
     could only run beside it."""
     return scene.ball_vel is None or math.hypot(*scene.ball_vel) < params.ball_moving
+
+
+#: A ball's place is a fresh measurement (:attr:`Scene.ball_measured`) this long (s) after it was
+#: last measured: a few frames.
+MEASURED_S = 0.25
+#: How near (m) beyond touching the defender (centres robot + ball radius apart) the ball, as the
+#: defender knows it, counts as having met it (:func:`ball_leads`).
+BALL_MEETS_M = 0.03
+
+
+def ball_leads(scene: Scene, params: DefenderParams, body: XY, me: XY) -> bool:
+    """Whether a moving ball (not :func:`ball_at_rest`), measured afresh (``scene.ball_measured``),
+    that has not yet met the defender at ``me`` (centres farther apart than robot + ball radius +
+    :data:`BALL_MEETS_M`) rolls toward it
+    in the way of ``body`` coming at it (m, odometry frame): ahead of the body on the straight
+    line from the body to the defender, within robot + ball radius of that line. A robot that
+    drives such a ball (a dribble) meets the defender only after the ball does."""
+    if scene.ball is None or not scene.ball_measured or ball_at_rest(scene, params):
+        return False  # a ball only held where it was last seen whole may have met it already
+    reach = FIELD.robot_radius + FIELD.ball_radius
+    bx, by = scene.ball[0] - me[0], scene.ball[1] - me[1]
+    if math.hypot(bx, by) <= reach + BALL_MEETS_M or scene.ball_vel[0] * bx + scene.ball_vel[1] * by >= 0.0:
+        return False  # it has met the defender, or it does not come at it
+    wx, wy = me[0] - body[0], me[1] - body[1]
+    way = math.hypot(wx, wy)
+    if way < 1e-9:
+        return False
+    ux, uy = wx / way, wy / way
+    ax, ay = scene.ball[0] - body[0], scene.ball[1] - body[1]
+    along = ax * ux + ay * uy
+    return 0.0 < along < way and abs(ax * uy - ay * ux) < reach
 
 
 def detour(me: XY, target: XY, discs: list[tuple[XY, float]], margin: float) -> XY:
@@ -483,6 +544,7 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 vx, vy = ex / dw * v, ey / dw * v
     limits, near, gives = [], [], []
     backx = backy = 0.0
+    blocking = decision.target_xy is not None
     for (cx, cy), r, body_v, robot in bodies(scene, params, ball=avoid_ball):
         ox, oy = cx - x, cy - y
         d = math.hypot(ox, oy)
@@ -498,6 +560,11 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 if math.hypot(vx, vy) < 0.3 * speed:  # head-on: go round on the left
                     vx, vy = -ny * speed, nx * speed
             coming = min(params.max_speed, -(body_v[0] * nx + body_v[1] * ny))  # its own speed toward the defender
+            if coming > 0.0 and robot and blocking and d >= r and ball_leads(scene, params, (cx, cy), (x, y)):
+                # Standing its ground for the ball: a robot driving a moving ball at a blocking
+                # defender meets it only after that ball does (the ball lies between them); the
+                # block is the ball meeting it. Inside the keep-out disc it gives way again.
+                coming = 0.0
             if coming > 0.0:
                 gives.append((nx, ny, coming, body_v))
                 away = -(vx * nx + vy * ny)
@@ -543,6 +610,11 @@ def drive_twist(scene: Scene, decision: Decision, params: DefenderParams, avoid_
                 t = math.hypot(tx, ty)
                 k = min(1.0, room / t) if t > 1e-12 else 0.0
                 ways = [(tx * k - coming * nx, ty * k - coming * ny)]
+            # Boxed (another robot behind it, e.g. the receiver of a pass it blocks): it slides
+            # out of the body's line of travel along the rim, backing only as much as it can.
+            for back in (coming, 0.5 * coming, 0.0):
+                room = math.sqrt(max(params.max_speed ** 2 - back ** 2, 0.0))
+                ways += [(-back * nx + ux, -back * ny + uy) for ux, uy in _aside(nx, ny, body_v, room)]
             # A robot is given way to even into a resting ball's keep-out (a ball nudged is no
             # collision); never into another robot's.
             for wx, wy in ways:
@@ -640,6 +712,7 @@ class ObjectMemory:
         self.vel: dict[str, XY] = {}  # each mover's velocity (m/s, odometry frame), low-passed
         self.whole: set[str] = set()  # static objects seen whole (not cut by an image side) at least once
         self.cut_width: dict[str, float] = {}  # static objects seen only cut: the widest box so far (px)
+        self.measured_at: dict[str, float] = {}  # when each object's place was last measured (not only held)
 
     @property
     def ball_vel(self) -> XY | None:
@@ -672,23 +745,33 @@ class ObjectMemory:
         return None if p is None else math.hypot(*self._centre(track.name, p))
 
     def near_body_point(self, track, bound: float | None) -> XY | None:
-        """For a performer or teammate so near that the image's bottom edge cuts its box
+        """For the ball, a performer or a teammate so near that the image's bottom edge cuts its box
         (``bound``: :meth:`cut_range`, None when it is not cut), whose box no side of the image
-        cuts: its centre in the robot frame (m) ranged by its width
-        (:func:`inference.estimation.observer_point`), no farther than ``bound``. Else None. Its
-        last range held at a bound 0.57 m away kept a performer that walked on to 0.45 m where
-        it was, coming at the defender at zero speed, so nothing gave way."""
-        if bound is None or track.name not in (PERFORMER, TEAMMATE1, TEAMMATE2) or cut_by_side(track, self.intr):
+        cuts: its centre in the robot frame (m) ranged by its size (a body's width, the ball's
+        larger extent: :func:`inference.estimation.observer_point`), no farther than ``bound``.
+        Else None. Its last range held at a bound 0.57 m away kept a performer that walked on to
+        0.45 m where it was, coming at the defender at zero speed, so nothing gave way; a ball
+        dribbled at the defender held so read as at rest, and was not stood for."""
+        if bound is None or track.name not in (BALL, PERFORMER, TEAMMATE1, TEAMMATE2) or cut_by_side(track, self.intr):
             return None
         q = observer_point(track, track.name, FIELD, self.intr, self.mount)
         d = math.hypot(*q)
         return q if d <= bound or d < 1e-6 else (q[0] * bound / d, q[1] * bound / d)
 
-    @staticmethod
-    def _centre(name: str, p: XY) -> XY:
-        r = OBJECT_RADII.get(name, 0.0)
+    def _centre(self, name: str, p: XY) -> XY:
+        """An object's centre (robot frame, m) from the floor point ``p`` of its lowest image row:
+        an upright body's lies its radius further out, the ball's only as far as
+        :func:`robot.camera_model.sphere_centre_beyond` says (moved out by its whole radius it
+        read 0.09 m too far at 0.7 m)."""
+        from robot.camera_model import sphere_centre_beyond
+
         d = math.hypot(*p)
-        return (p[0] + p[0] / d * r, p[1] + p[1] / d * r) if d > 1e-6 else p
+        if d <= 1e-6:
+            return p
+        r = OBJECT_RADII.get(name, 0.0)
+        if name == BALL:
+            r = sphere_centre_beyond(math.hypot(p[0] - self.mount.forward, p[1]), r, self.mount.height)
+        return p[0] + p[0] / d * r, p[1] + p[1] / d * r
 
     def update(self, frame, pose: tuple[float, float, float], now: float) -> None:
         """Fold one track frame in, seen from ``pose`` (odometry frame) at ``now`` (s)."""
@@ -760,6 +843,7 @@ class ObjectMemory:
                 self.vel[name] = (0.0, 0.0)
             self.pos[name] = q
             self.seen_at[name] = now
+            self.measured_at[name] = now
 
 
 class DefenderRole:
@@ -865,7 +949,8 @@ class DefenderRole:
             return name in m.seen_at and now - m.seen_at[name] <= 0.5
 
         return Scene(self.pose, m.pos.get(BALL), m.ball_vel if fresh(BALL) else None, m.pos.get(PERFORMER),
-                     {k: v for k, v in m.pos.items() if k in STATIC}, m.performer_vel if fresh(PERFORMER) else None)
+                     {k: v for k, v in m.pos.items() if k in STATIC}, m.performer_vel if fresh(PERFORMER) else None,
+                     BALL in m.measured_at and now - m.measured_at[BALL] <= MEASURED_S)
 
     def tick(self, now: float) -> tuple[Twist, Decision]:
         """This tick's robot-frame twist and decision (``now``: s, the clock of :meth:`on_tracks`)."""
