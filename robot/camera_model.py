@@ -166,9 +166,10 @@ def pixel_to_floor(u: float, v: float, mount: CameraMount, intr: Intrinsics) -> 
 def floor_centre_of(u: float, bottom: float, radius: float, mount: CameraMount,
                     intr: Intrinsics) -> tuple[float, float] | None:
     """The floor point (robot frame, x forward, y left, m) under the centre of an upright body
-    of horizontal radius ``radius`` m (a cylinder; a ball: :func:`sphere_centre_beyond`) whose lowest image row is ``bottom``
-    at column ``u`` (px): that row's ray meets the floor at the body's near contact point, and
-    the centre lies ``radius`` further along the ray. None at or above the horizon."""
+    of horizontal radius ``radius`` m (a cylinder; for a ball see :func:`sphere_centre_beyond`)
+    whose lowest image row is ``bottom`` at column ``u`` (px): that row's ray meets the floor at
+    the body's near contact point, and the centre lies ``radius`` further along the ray. None at
+    or above the horizon."""
     floor = pixel_to_floor(u, bottom, mount, intr)
     if floor is None:
         return None
@@ -185,9 +186,9 @@ def sphere_centre_beyond(floor_distance: float, radius: float, height: float) ->
     along that row's ray (``floor_distance``: that floor point's horizontal distance from below
     the camera, m; ``radius`` m; ``height``: the camera's, m). The lowest row's ray grazes the
     sphere below its centre and meets the floor just short of the point below it:
-    ``radius (sqrt(height^2 + d^2) - d) / height``, 0.027 m for a 0.11 m ball 0.7 m from a camera
-    0.35 m high, not the ``radius`` an upright cylinder's near contact point lies short of its
-    centre (:func:`floor_centre_of`)."""
+    ``radius (sqrt(height^2 + d^2) - d) / height``: 0.027 m for a 0.11 m ball whose centre is
+    0.7 m from below a camera 0.35 m high, not the ``radius`` by which an upright cylinder's near
+    contact point lies short of its centre (:func:`floor_centre_of`)."""
     d = max(floor_distance, 0.0)
     return radius * (math.hypot(height, d) - d) / height
 

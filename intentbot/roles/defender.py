@@ -200,8 +200,8 @@ def _facing(scene: Scene) -> float | None:
     # (bearing, weight, angular half-width): a near ball counts only when it shows whole (a ball
     # a side of the image cuts keeps the place it was last seen whole at, so one dribbled at the
     # defender from the view's edge would not be seen coming).
-    bearings = [(math.atan2(p[1] - y, p[0] - x), w, math.asin(min(1.0, r / max(math.hypot(p[0] - x, p[1] - y), 1e-9))))
-                for p, w, r in others]
+    bearings = [(math.atan2(p[1] - y, p[0] - x), w,
+                 math.asin(min(1.0, r / max(math.hypot(p[0] - x, p[1] - y), 1e-9)))) for p, w, r in others]
     best, best_score = bp, -1.0
     steps = 11
     for i in range(-steps, steps + 1):
@@ -443,10 +443,10 @@ BALL_MEETS_M = 0.03
 def ball_leads(scene: Scene, params: DefenderParams, body: XY, me: XY) -> bool:
     """Whether a moving ball (not :func:`ball_at_rest`), measured afresh (``scene.ball_measured``),
     that has not yet met the defender at ``me`` (centres farther apart than robot + ball radius +
-    :data:`BALL_MEETS_M`) rolls toward it
-    in the way of ``body`` coming at it (m, odometry frame): ahead of the body on the straight
-    line from the body to the defender, within robot + ball radius of that line. A robot that
-    drives such a ball (a dribble) meets the defender only after the ball does."""
+    :data:`BALL_MEETS_M`) rolls toward it in the way of ``body`` coming at it (m, odometry
+    frame): ahead of the body on the straight line from the body to the defender, within robot +
+    ball radius of that line. A robot that drives such a ball (a dribble) meets the defender only
+    after the ball does."""
     if scene.ball is None or not scene.ball_measured or ball_at_rest(scene, params):
         return False  # a ball only held where it was last seen whole may have met it already
     reach = FIELD.robot_radius + FIELD.ball_radius
