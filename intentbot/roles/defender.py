@@ -77,6 +77,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 
+from robot.camera_model import pixel_to_floor, sphere_centre_beyond
 from robot.config import DefenderSection
 from robot.field import BALL, BLUE_GOAL, PERFORMER, TEAMMATE1, TEAMMATE2, YELLOW_GOAL, FieldSpec, segment_distance
 from robot.kinematics import Twist
@@ -725,8 +726,6 @@ class ObjectMemory:
     def floor_point(self, track) -> XY | None:
         """A track's object centre in the robot frame (m), or None (above the horizon, or cut by
         the image's bottom edge: its contact point is not in the image)."""
-        from robot.camera_model import pixel_to_floor
-
         if track.bottom >= self.intr.height - 1.5:
             return None
         p = pixel_to_floor(track.u, track.bottom, self.mount, self.intr)
@@ -739,8 +738,6 @@ class ObjectMemory:
         (m, from the robot's centre), i.e. the floor point at the bottom row of its column (its
         contact point lies nearer, below the image) moved out by its radius; None when that row
         looks above the horizon."""
-        from robot.camera_model import pixel_to_floor
-
         p = pixel_to_floor(track.u, self.intr.height - 1.0, self.mount, self.intr)
         return None if p is None else math.hypot(*self._centre(track.name, p))
 
@@ -763,8 +760,6 @@ class ObjectMemory:
         an upright body's lies its radius further out, the ball's only as far as
         :func:`robot.camera_model.sphere_centre_beyond` says (moved out by its whole radius it
         read 0.09 m too far at 0.7 m)."""
-        from robot.camera_model import sphere_centre_beyond
-
         d = math.hypot(*p)
         if d <= 1e-6:
             return p
